@@ -1,0 +1,356 @@
+"""Tests for the dynamic-programming ground truth in ``sb3_mc.dp``."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from sb3_mc.dp import (
+    DPResult,
+    TabularModel,
+    greedy_policy,
+    policy_evaluation,
+    policy_iteration,
+    tabular_model,
+    value_iteration,
+)
+
+LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake action indices
+
+
+@pytest.fixture(scope="module")
+def frozen_lake() -> gym.Env:
+    env = gym.make("FrozenLake-v1", is_slippery=True)
+    yield env
+    env.close()
+
+
+def iterative_evaluation(model: TabularModel, policy: np.ndarray, sweeps: int = 20_000) -> np.ndarray:
+    """Reference: V <- R_pi + P_pi V from V = 0 (converges to the exact value for these policies)."""
+    states = np.arange(model.n_states)
+    P_pi = model.P_cont[states, policy]
+    R_pi = model.R[states, policy]
+    V = np.zeros(model.n_states)
+    for _ in range(sweeps):
+        V = R_pi + P_pi @ V
+    return V
+
+
+def chain(transitions: dict[int, list[tuple[float, int, float, bool]]]) -> dict:
+    """A single-action toy-text P from {state: [(prob, next_state, reward, terminated), ...]}."""
+    return {s: {0: entries} for s, entries in transitions.items()}
+
+
+# --------------------------------------------------------------------------- model construction
+
+
+def test_tabular_model_from_env_through_wrappers(frozen_lake: gym.Env) -> None:
+    assert frozen_lake.unwrapped is not frozen_lake  # gym.make wraps (TimeLimit, OrderEnforcing, ...)
+    model = tabular_model(frozen_lake)
+    assert (model.n_states, model.n_actions) == (16, 4)
+    assert model.P_cont.shape == (16, 4, 16) and model.R.shape == (16, 4)
+    # Terminal self-loops (holes, goal) carry terminated=True, so they do not continue.
+    assert np.all(model.P_cont[5] == 0) and np.all(model.P_cont[15] == 0)
+    # From 14, RIGHT reaches the goal (reward 1, terminated) with prob 1/3.
+    assert model.R[14, RIGHT] == pytest.approx(1 / 3)
+    assert model.P_cont[14, RIGHT].sum() == pytest.approx(2 / 3)
+    # Duplicate next states (bumping into walls) are accumulated.
+    assert model.P_cont[0, LEFT, 0] == pytest.approx(2 / 3)
+    assert not model.P_cont.flags.writeable
+
+
+def test_tabular_model_accepts_dict_list_and_model() -> None:
+    as_dict = {0: {0: [(0.5, 0, -1.0, False), (0.5, 1, 2.0, True)]}, 1: {0: [(1.0, 1, 0.0, True)]}}
+    as_list = [[[(0.5, 0, -1.0, False), (0.5, 1, 2.0, True)]], [[(1.0, 1, 0.0, True)]]]
+    m1, m2 = tabular_model(as_dict), tabular_model(as_list)
+    np.testing.assert_array_equal(m1.P_cont, m2.P_cont)
+    np.testing.assert_array_equal(m1.R, m2.R)
+    np.testing.assert_allclose(m1.R[:, 0], [0.5, 0.0])
+    np.testing.assert_allclose(m1.P_cont[0, 0], [0.5, 0.0])
+    assert tabular_model(m1) is m1
+
+
+def test_probabilities_not_summing_to_one_raise() -> None:
+    P = {0: {0: [(1.0, 1, 0.0, False)]}, 1: {0: [(0.4, 0, 0.0, False), (0.3, 1, 0.0, True)]}}
+    with pytest.raises(ValueError, match=r"state 1.*action 0"):
+        tabular_model(P)
+
+
+@pytest.mark.parametrize(
+    ("P", "pattern"),
+    [
+        ({0: {0: [(1.0, 0, 0.0, True)], 1: [(1.0, 0, 0.0, True)]}, 1: {0: [(1.0, 0, 0.0, True)]}}, "state 1"),
+        ({0: {0: [(1.0, 2, 0.0, False)]}, 1: {0: [(1.0, 0, 0.0, True)]}}, "next state 2 out of range"),
+        ({0: {0: [(1.5, 0, 0.0, True), (-0.5, 1, 0.0, True)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, "state 0"),
+        ({0: {0: [(1.0, 0, 0.0)]}}, r"P\[0\]\[0\]"),
+    ],
+    ids=["missing-action", "next-state-out-of-range", "negative-prob", "short-tuple"],
+)
+def test_malformed_models_raise(P: dict, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        tabular_model(P)
+
+
+def test_env_without_model_raises() -> None:
+    env = gym.make("Blackjack-v1")
+    with pytest.raises(ValueError, match=r"no model.*P\[s\]\[a\]"):
+        tabular_model(env)
+    with pytest.raises(ValueError, match="no model"):
+        value_iteration(env)
+    env.close()
+
+
+@pytest.mark.parametrize("gamma", [0.0, 1.5, -0.1, float("nan")])
+def test_gamma_out_of_range_raises(frozen_lake: gym.Env, gamma: float) -> None:
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        value_iteration(frozen_lake, gamma=gamma)
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        policy_iteration(frozen_lake, gamma=gamma)
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        policy_evaluation(frozen_lake, np.zeros(16, dtype=np.int64), gamma=gamma)
+
+
+def test_policy_validation(frozen_lake: gym.Env) -> None:
+    with pytest.raises(ValueError, match="shape"):
+        policy_evaluation(frozen_lake, np.zeros(15, dtype=np.int64))
+    with pytest.raises(ValueError, match="out of range"):
+        policy_evaluation(frozen_lake, np.full(16, 4))
+    with pytest.raises(ValueError, match="out of range"):
+        policy_evaluation(frozen_lake, np.full(16, -1))
+    with pytest.raises(ValueError, match="integer"):
+        policy_evaluation(frozen_lake, np.full(16, 0.5))
+
+
+# --------------------------------------------------------------------------- greedy policy
+
+
+def test_greedy_policy_ties_pick_lowest_index() -> None:
+    Q = np.array(
+        [
+            [1.0, 3.0, 3.0, 2.0],
+            [5.0, 5.0, 5.0, 5.0],
+            [0.0, 1.0, 1.0 + 1e-12, 1.0],  # within tol of the max -> lowest index wins
+            [0.0, 1.0, 1.0 + 1e-6, 1.0],  # a real difference -> the true argmax
+            [-np.inf, -np.inf, -np.inf, -np.inf],
+            [np.nan, 0.0, 2.0, 2.0],
+        ]
+    )
+    policy = greedy_policy(Q)
+    np.testing.assert_array_equal(policy, [1, 0, 1, 2, 0, 2])
+    assert policy.dtype == np.int64
+
+
+# --------------------------------------------------------------------------- FrozenLake
+
+
+@pytest.mark.parametrize("gamma", [0.99, 1.0])
+def test_frozen_lake_vi_and_pi_agree(frozen_lake: gym.Env, gamma: float) -> None:
+    vi = value_iteration(frozen_lake, gamma=gamma)
+    pi = policy_iteration(frozen_lake, gamma=gamma)
+    assert isinstance(vi, DPResult) and isinstance(pi, DPResult)
+    assert vi.iterations > 1 and pi.iterations >= 1
+    np.testing.assert_allclose(vi.V, pi.V, atol=1e-6)
+    np.testing.assert_array_equal(vi.policy, pi.policy)
+    assert vi.policy.dtype == np.int64 and vi.policy.shape == (16,)
+    np.testing.assert_allclose(vi.Q.max(axis=1), vi.V, atol=1e-9)
+    # The policy-evaluation of VI's greedy policy reproduces VI's values.
+    np.testing.assert_allclose(policy_evaluation(frozen_lake, vi.policy, gamma=gamma), vi.V, atol=1e-6)
+
+
+def test_frozen_lake_undiscounted_optimum(frozen_lake: gym.Env) -> None:
+    # Optimal success probability from the start of slippery 4x4 FrozenLake is exactly 14/17 ~ 0.8235.
+    vi = value_iteration(frozen_lake, gamma=1.0)
+    assert vi.V[0] == pytest.approx(14 / 17, abs=1e-6)
+    assert vi.V[0] == pytest.approx(0.8235, abs=1e-4)
+    exact = policy_evaluation(frozen_lake, vi.policy, gamma=1.0)
+    assert exact[0] == pytest.approx(14 / 17, abs=1e-12)
+    assert np.all(exact[[5, 7, 11, 12, 15]] == 0.0)  # holes and goal are terminal
+
+
+@pytest.mark.parametrize(
+    ("map_name", "make_policy"),
+    [
+        ("4x4", lambda opt: np.full(16, UP)),  # top row is closed: never terminates, value 0
+        ("4x4", lambda opt: np.where(np.arange(16) == 0, UP, opt)),  # others fall into it sometimes
+        ("4x4", lambda opt: np.full(16, RIGHT)),
+        ("4x4", lambda opt: np.full(16, LEFT)),
+        ("8x8", lambda opt: np.where(np.arange(64) < 8, UP, opt)),
+    ],
+    ids=["up", "optimal-but-up-at-0", "right", "left", "8x8-top-row-up"],
+)
+def test_frozen_lake_improper_policies_match_iterative_evaluation(map_name: str, make_policy) -> None:
+    env = gym.make("FrozenLake-v1", map_name=map_name, is_slippery=True)
+    model = tabular_model(env)
+    optimal = value_iteration(model, gamma=0.99).policy
+    policy = make_policy(optimal)
+    V = policy_evaluation(model, policy, gamma=1.0)
+    assert np.all(np.isfinite(V))
+    np.testing.assert_allclose(V, iterative_evaluation(model, policy), atol=1e-6)
+    env.close()
+
+
+def test_frozen_lake_up_policy_is_improper(frozen_lake: gym.Env) -> None:
+    # Sanity check that the "up" case above really exercises the never-terminating branch.
+    model = tabular_model(frozen_lake)
+    states = np.arange(16)
+    P_pi = model.P_cont[states, np.full(16, UP)]
+    survival = np.linalg.matrix_power(P_pi, 1000).sum(axis=1)
+    np.testing.assert_allclose(survival[:4], 1.0)
+    V = policy_evaluation(model, np.full(16, UP), gamma=1.0)
+    np.testing.assert_array_equal(V[:4], 0.0)
+    assert np.any(V > 0)
+
+
+def test_frozen_lake_improper_not_slippery() -> None:
+    env = gym.make("FrozenLake-v1", is_slippery=False)
+    V = policy_evaluation(env, np.full(16, LEFT), gamma=1.0)  # bumps into the left wall forever
+    np.testing.assert_array_equal(V, 0.0)
+    vi = value_iteration(env, gamma=1.0)
+    pi = policy_iteration(env, gamma=1.0)
+    assert vi.V[0] == pytest.approx(1.0) and pi.V[0] == pytest.approx(1.0)
+    env.close()
+
+
+# --------------------------------------------------------------------------- CliffWalking and Taxi
+
+
+def test_cliff_walking_undiscounted_start_value() -> None:
+    env = gym.make("CliffWalking-v1")
+    vi = value_iteration(env, gamma=1.0)
+    pi = policy_iteration(env, gamma=1.0)
+    assert vi.V[36] == pytest.approx(-13.0, abs=1e-9)
+    assert pi.V[36] == -13.0
+    np.testing.assert_allclose(policy_evaluation(env, vi.policy, gamma=1.0), vi.V, atol=1e-9)
+    # A policy walking into the top wall forever costs -1 per step: -inf everywhere.
+    assert np.all(policy_evaluation(env, np.zeros(48, dtype=np.int64), gamma=1.0) == -np.inf)
+    env.close()
+
+
+def test_taxi_discounted() -> None:
+    env = gym.make("Taxi-v4")
+    vi = value_iteration(env, gamma=0.9)
+    assert vi.iterations < 1000
+    pi = policy_iteration(env, gamma=0.9)
+    np.testing.assert_allclose(pi.V, vi.V, atol=1e-6)
+    np.testing.assert_allclose(policy_evaluation(env, pi.policy, gamma=0.9), vi.V, atol=1e-6)
+    env.close()
+
+
+# --------------------------------------------------------------------------- synthetic improper chains
+
+
+def test_never_terminating_negative_loop() -> None:
+    # 0 loops on itself with reward -1; 1 moves into 0 with prob 0.5, terminates otherwise; 2 terminates.
+    P = chain(
+        {
+            0: [(1.0, 0, -1.0, False)],
+            1: [(0.5, 0, 0.0, False), (0.5, 2, 3.0, True)],
+            2: [(1.0, 2, 0.0, True)],
+        }
+    )
+    policy = np.zeros(3, dtype=np.int64)
+    V1 = policy_evaluation(P, policy, gamma=1.0)
+    assert V1[0] == -np.inf and V1[1] == -np.inf and V1[2] == 0.0
+    V09 = policy_evaluation(P, policy, gamma=0.9)
+    assert V09[0] == pytest.approx(-1 / (1 - 0.9))
+    assert V09[0] == pytest.approx(-10.0)
+    assert V09[1] == pytest.approx(1.5 + 0.9 * 0.5 * -10.0)
+    vi = value_iteration(P, gamma=0.9)
+    np.testing.assert_allclose(vi.V, V09, atol=1e-8)
+    with pytest.raises(RuntimeError, match="did not converge.*gamma < 1"):
+        value_iteration(P, gamma=1.0, max_iterations=200)
+
+
+def test_positive_negative_and_mixed_infinite_values() -> None:
+    P = chain(
+        {
+            0: [(1.0, 0, 2.0, False)],  # +inf loop
+            1: [(1.0, 1, -2.0, False)],  # -inf loop
+            2: [(0.5, 0, 0.0, False), (0.5, 1, 0.0, False)],  # can reach both -> nan
+            3: [(1.0, 4, 1.0, False)],  # alternating +1 / -1: partial sums oscillate -> nan
+            4: [(1.0, 3, -1.0, False)],
+            5: [(1.0, 6, 1.0, False)],  # alternating +1 / -3: mean -1 per step -> -inf
+            6: [(1.0, 5, -3.0, False)],
+            7: [(0.25, 0, 0.0, False), (0.75, 8, 0.0, True)],  # may reach the +inf loop -> +inf
+            8: [(1.0, 8, 0.0, True)],
+        }
+    )
+    V = policy_evaluation(P, np.zeros(9, dtype=np.int64), gamma=1.0)
+    assert V[0] == np.inf and V[1] == -np.inf and np.isnan(V[2])
+    assert np.isnan(V[3]) and np.isnan(V[4])
+    assert V[5] == -np.inf and V[6] == -np.inf
+    assert V[7] == np.inf and V[8] == 0.0
+
+
+def test_transient_rewards_inside_closed_set_are_finite() -> None:
+    # 0 -> 1 (reward -1) -> 2 (reward 5) -> 3, and 3 loops forever with reward 0: never terminates,
+    # yet the total reward is finite. 4 mixes: half into that chain, half terminating with reward 2.
+    P = chain(
+        {
+            0: [(1.0, 1, -1.0, False)],
+            1: [(1.0, 2, 5.0, False)],
+            2: [(1.0, 3, 0.0, False)],
+            3: [(1.0, 3, 0.0, False)],
+            4: [(0.5, 0, 0.0, False), (0.5, 4, 2.0, True)],
+        }
+    )
+    V = policy_evaluation(P, np.zeros(5, dtype=np.int64), gamma=1.0)
+    np.testing.assert_allclose(V, [4.0, 5.0, 0.0, 0.0, 0.5 * 2.0 + 0.5 * 4.0])
+
+
+def test_policy_iteration_escapes_infinite_loop() -> None:
+    # Action 0 loops forever at -1 (looks best by immediate reward), action 1 terminates at -5.
+    P = {
+        0: {0: [(1.0, 0, -1.0, False)], 1: [(1.0, 1, -5.0, True)]},
+        1: {0: [(1.0, 1, 0.0, True)], 1: [(1.0, 1, 0.0, True)]},
+    }
+    pi = policy_iteration(P, gamma=1.0)
+    np.testing.assert_array_equal(pi.policy, [1, 0])
+    np.testing.assert_allclose(pi.V, [-5.0, 0.0])
+    assert np.all(np.isfinite(pi.Q))
+    assert pi.iterations == 2
+    vi = value_iteration(P, gamma=1.0)
+    np.testing.assert_allclose(vi.V, pi.V)
+    np.testing.assert_array_equal(vi.policy, pi.policy)
+
+
+def test_policy_iteration_reports_unavoidable_infinity() -> None:
+    # No action ever terminates from state 0: the optimal value itself is -inf; Q stays finite.
+    P = {0: {0: [(1.0, 0, -1.0, False)], 1: [(1.0, 0, -2.0, False)]}}
+    pi = policy_iteration(P, gamma=1.0)
+    assert pi.V[0] == -np.inf
+    assert np.all(np.isfinite(pi.Q))
+    np.testing.assert_array_equal(pi.policy, [0])
+
+
+def test_policy_iteration_escape_through_infinite_states() -> None:
+    # Start policy (argmax R): 0 loops at -1 forever, 1 falls back into 0 half of the time, so every state is
+    # -inf. A flat -1e12 for all of them would make 0 -> 1 look no better than looping; the graded surrogate
+    # (1 is only half as bad as 0) reveals the way out.
+    P = {
+        0: {0: [(1.0, 0, -1.0, False)], 1: [(1.0, 1, -2.0, False)]},
+        1: {0: [(0.5, 2, 0.0, True), (0.5, 0, 0.0, False)], 1: [(1.0, 1, -1.0, False)]},
+        2: {0: [(1.0, 2, 0.0, True)], 1: [(1.0, 2, 0.0, True)]},
+    }
+    start = greedy_policy(tabular_model(P).R)
+    assert np.all(policy_evaluation(P, start, gamma=1.0)[:2] == -np.inf)
+    pi = policy_iteration(P, gamma=1.0)
+    np.testing.assert_array_equal(pi.policy[:2], [1, 0])
+    np.testing.assert_allclose(pi.V, [-4.0, -2.0, 0.0])
+    np.testing.assert_allclose(value_iteration(P, gamma=1.0).V, pi.V, atol=1e-8)
+
+
+def test_policy_iteration_finds_zero_reward_cycle() -> None:
+    # 0 and 1 can circle forever at reward 0 (value 0) or go to 2, which terminates at -1. The start policy
+    # (lowest index on ties) goes to 2; the cycle actions then only tie in Q, so plain greedy improvement
+    # stalls at V = -1 and the zero-reward-cycle test has to find the better policy.
+    P = {
+        0: {0: [(1.0, 2, 0.0, False)], 1: [(1.0, 1, 0.0, False)]},
+        1: {0: [(1.0, 2, 0.0, False)], 1: [(1.0, 0, 0.0, False)]},
+        2: {0: [(1.0, 2, -1.0, True)], 1: [(1.0, 2, -1.0, True)]},
+    }
+    pi = policy_iteration(P, gamma=1.0)
+    np.testing.assert_allclose(pi.V, [0.0, 0.0, -1.0])
+    np.testing.assert_array_equal(pi.policy, [1, 1, 0])
+    np.testing.assert_allclose(value_iteration(P, gamma=1.0).V, pi.V)
