@@ -1,14 +1,350 @@
-"""The `sb3-mc` command line."""
+"""The `sb3-mc` command line: train, show and evaluate Monte Carlo models (also `python -m sb3_mc`)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+ALGOS = ("mc", "mc-prediction")
+
+
+class CliError(Exception):
+    """A problem with the command's input, reported as one line without a traceback."""
+
+
+# ------------------------------------------------------------------------------------------ envs
+def parse_env_kwargs(text: str | None) -> dict[str, Any]:
+    if not text:
+        return {}
+    try:
+        kwargs = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise CliError(f"--env-kwargs must be a JSON object, e.g. '{{\"exploring_starts\": true}}' ({error})") from None
+    if not isinstance(kwargs, dict):
+        raise CliError("--env-kwargs must be a JSON object, e.g. '{\"exploring_starts\": true}'")
+    return kwargs
+
+
+def check_env_id(env_id: str) -> None:
+    """A clear error for an unknown id; imports `envs` so that the grid worlds are known."""
+    import envs  # noqa: F401
+
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as error:
+        raise CliError(f"unknown env id {env_id!r}: {error}") from None
+
+
+def is_grid_world(env_id: str) -> bool:
+    entry = gym.spec(env_id).entry_point
+    return isinstance(entry, str) and entry.startswith("envs.grid_world")
+
+
+def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: int | None, exploring: bool):
+    """A VecEnv for training: the native GridWorldVecEnv for grid worlds, else a DummyVecEnv."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_mc.common.exploring_starts import make_with_exploring_starts
+    from sb3_mc.common.tabular_spaces import check_tabular_spaces
+
+    try:
+        if is_grid_world(env_id):
+            from envs import GridWorldVecEnv
+
+            kwargs = dict(env_kwargs)
+            if exploring:
+                kwargs.setdefault("exploring_starts", True)
+            vec_env = GridWorldVecEnv(n_envs, seed=seed, **kwargs)
+        else:
+
+            def make() -> gym.Env:
+                return make_with_exploring_starts(env_id, **env_kwargs) if exploring else gym.make(env_id, **env_kwargs)
+
+            probe = make()
+            check_tabular_spaces(probe.observation_space, probe.action_space)
+            probe.close()
+            vec_env = make_vec_env(make, n_envs=n_envs, seed=seed)
+    except (TypeError, ValueError) as error:
+        raise CliError(f"cannot train on {env_id}: {error}") from None
+    return vec_env
+
+
+def make_eval_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    try:
+        return gym.make(env_id, **env_kwargs)
+    except (TypeError, ValueError) as error:
+        raise CliError(f"cannot make {env_id} with {env_kwargs}: {error}") from None
+
+
+# ---------------------------------------------------------------------------------------- models
+def load_model(path: str):
+    """Load a saved MonteCarloControl or MonteCarloPrediction, with the env it was trained on."""
+    from sb3_mc import MonteCarloControl, MonteCarloPrediction
+
+    file = Path(path)
+    if not file.exists() and file.suffix != ".zip":
+        file = file.with_suffix(".zip")
+    if not file.exists():
+        raise CliError(f"no such file: {path}")
+    errors = []
+    for cls in (MonteCarloControl, MonteCarloPrediction):
+        try:
+            model = cls.load(file)
+        except ValueError as error:
+            errors.append(str(error))
+            continue
+        env_id = getattr(model, "env_id", None)
+        env_kwargs = getattr(model, "env_kwargs", {}) or {}
+        if env_id is None:
+            raise CliError(f"{path} was not saved by `sb3-mc train` (it does not record its env id)")
+        check_env_id(env_id)
+        return model, env_id, env_kwargs
+    raise CliError(f"{path} is not a saved sb3-mc model ({errors[-1] if errors else 'unreadable'})")
+
+
+def prediction_target(spec: str, env_id: str, env_kwargs: dict[str, Any], gamma: float):
+    """The policy that `--algo mc-prediction` evaluates: optimal (by DP), random, or a saved control model."""
+    if spec == "random":
+        rng = np.random.default_rng()
+        n_actions = int(make_eval_env(env_id, env_kwargs).action_space.n)
+        return lambda _obs: int(rng.integers(n_actions))
+    if spec == "optimal":
+        from sb3_mc.dp import value_iteration
+
+        try:
+            return value_iteration(make_eval_env(env_id, env_kwargs), gamma=gamma).policy
+        except (ValueError, RuntimeError) as error:
+            raise CliError(f"--policy optimal needs a model of the env: {error}") from None
+    model, _, _ = load_model(spec)
+    if not hasattr(model, "greedy_policy"):
+        raise CliError(f"--policy {spec}: a MonteCarloControl model is needed, got {type(model).__name__}")
+    return model.greedy_policy.copy() + int(model.action_space.start)
+
+
+# --------------------------------------------------------------------------------------- commands
+def cmd_train(args: argparse.Namespace) -> int:
+    from sb3_mc import MonteCarloControl, MonteCarloPrediction
+
+    check_env_id(args.env)
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    exploring = not args.no_exploring_starts
+    vec_env = make_train_env(args.env, env_kwargs, args.n_envs, args.seed, exploring)
+    common = {
+        "gamma": args.gamma,
+        "first_visit": not args.every_visit,
+        "alpha": args.alpha,
+        "seed": args.seed,
+        "tensorboard_log": args.tensorboard,
+        "verbose": args.verbose,
+    }
+    try:
+        if args.algo == "mc":
+            model = MonteCarloControl(
+                "TabularPolicy",
+                vec_env,
+                exploring_starts=exploring,
+                recency=3 if args.recency is None else args.recency,
+                epsilon=args.epsilon,
+                **common,
+            )
+        else:
+            target = prediction_target(args.policy, args.env, env_kwargs, args.gamma)
+            model = MonteCarloPrediction(
+                target, vec_env, exploring_starts=exploring, recency=args.recency or 0, **common
+            )
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    model.env_id, model.env_kwargs = args.env, env_kwargs
+    print(f"training {type(model).__name__} on {args.env} ({args.n_envs} envs) for {args.timesteps:,} steps")
+    model.learn(args.timesteps, progress_bar=not args.no_progress)
+    print(f"{model.num_timesteps:,} steps, {model._episode_num:,} episodes\n")
+    print(describe(model, args.env, env_kwargs))
+    if args.save:
+        model.save(args.save)
+        print(f"\nsaved to {Path(args.save).with_suffix('.zip') if not args.save.endswith('.zip') else args.save}")
+    return 0
+
+
+def describe(model: Any, env_id: str, env_kwargs: dict[str, Any]) -> str:
+    """The model's policy and values as text, beside the dynamic-programming optimum where there is a model."""
+    from sb3_mc import text
+    from sb3_mc.dp import value_iteration
+
+    env = make_eval_env(env_id, env_kwargs)
+    layout = text.grid_layout(env)
+    control = hasattr(model, "greedy_policy")
+    gamma = float(model.gamma)
+    if control:
+        policy = model.greedy_policy
+        values = model.q_table[np.arange(model.n_states), policy].astype(float)
+        values[model.visit_counts.sum(axis=1) == 0] = np.nan
+    else:
+        policy, values = None, model.values
+    try:
+        solution = value_iteration(env, gamma=gamma)
+    except (ValueError, RuntimeError):
+        solution = None
+    lines = []
+    if layout is not None:
+        unknown = np.isnan(values)
+        learned_u = text.utilities(layout, values, gamma)
+        if policy is not None:
+            right = text.policy_picture(layout, solution.policy) if solution is not None else ""
+            lines.append(
+                text.side_by_side(
+                    text.policy_picture(layout, policy, unknown),
+                    right,
+                    titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
+                )
+            )
+            lines.append("")
+        right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
+        lines.append(
+            text.side_by_side(
+                text.value_picture(layout, learned_u),
+                right,
+                titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
+            )
+        )
+        if policy is not None and solution is not None:
+            free = layout.start_states
+            matches = int(np.sum(policy[free] == solution.policy[free]))
+            lines.append(f"\n{matches} of {free.size} free cells take the optimal action.")
+        return "\n".join(lines)
+    indexer = model.indexer
+    blackjack = indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2)
+    if blackjack and policy is not None and hasattr(text, "blackjack_policy_text"):
+        lines.append(text.blackjack_policy_text(policy))
+        lines.append("")
+    if hasattr(text, "state_table"):
+        lines.append(text.state_table(indexer, values, policy, counts=_state_counts(model), max_rows=40))
+    if solution is not None and policy is not None:
+        agree = float(np.mean(policy == solution.policy))
+        lines.append(f"\ngreedy action equals the dynamic-programming optimum in {agree:.0%} of the states")
+        lines.append(f"optimal V of state 0: {solution.V[0]:.4f}")
+    return "\n".join(lines)
+
+
+def _state_counts(model: Any) -> np.ndarray:
+    counts = model.visit_counts
+    return counts.sum(axis=1) if counts.ndim == 2 else counts
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    model, env_id, env_kwargs = load_model(args.path)
+    print(f"{type(model).__name__} on {env_id}: {model.num_timesteps:,} steps, gamma={model.gamma:g}\n")
+    print(describe(model, env_id, env_kwargs))
+    if args.png:
+        path = save_png(model, env_id, env_kwargs, args.png)
+        print(f"\npicture saved to {path}")
+    return 0
+
+
+def save_png(model: Any, env_id: str, env_kwargs: dict[str, Any], png: str) -> str:
+    from sb3_mc import plots, text
+    from sb3_mc.dp import value_iteration
+
+    env = make_eval_env(env_id, env_kwargs)
+    layout = text.grid_layout(env)
+    control = hasattr(model, "greedy_policy")
+    policy = model.greedy_policy if control else None
+    if control:
+        values = model.q_table[np.arange(model.n_states), policy].astype(float)
+        values[model.visit_counts.sum(axis=1) == 0] = np.nan
+    else:
+        values = model.values
+    if layout is not None:
+        try:
+            solution = value_iteration(env, gamma=float(model.gamma))
+        except (ValueError, RuntimeError):
+            solution = None
+        if solution is not None:
+            return str(
+                plots.save_grid_comparison(
+                    layout,
+                    values,
+                    policy,
+                    solution.V,
+                    solution.policy,
+                    png,
+                    title=f"{type(model).__name__} on {env_id}",
+                )
+            )
+        return str(plots.save_grid_heatmap(layout, values, policy, png, title=env_id))
+    indexer = model.indexer
+    if indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2) and policy is not None:
+        return str(plots.save_blackjack_policy(policy, png, values=values, title=env_id))
+    return str(plots.save_value_table_plot(values, png, title=env_id))
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    model, env_id, env_kwargs = load_model(args.path)
+    env = Monitor(make_eval_env(env_id, env_kwargs))
+    env.reset(seed=args.seed)
+    if hasattr(model, "target_policy") and model.target_policy is None and getattr(model, "_table", None) is None:
+        raise CliError(f"{args.path} evaluated a callable policy that was not saved; nothing to evaluate")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        mean, std = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic)
+    print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------- parser
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-mc", description="Monte Carlo methods for Stable-Baselines3.")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    train = sub.add_parser("train", help="train a model and save it")
+    train.add_argument("--env", required=True, help="env id (Gymnasium's or GridWorld4x3-v0 / GridWorld-v0)")
+    train.add_argument("--algo", choices=ALGOS, default="mc", help="mc: control; mc-prediction: V of a policy")
+    train.add_argument("--timesteps", type=_positive_int, default=200_000)
+    train.add_argument("--n-envs", type=_positive_int, default=1)
+    train.add_argument("--seed", type=int, default=None)
+    train.add_argument("--gamma", type=float, default=1.0)
+    train.add_argument("--alpha", type=float, default=None, help="constant step size (default: sample averages)")
+    train.add_argument("--recency", type=int, default=None, help="recency weight of the averages (mc: 3)")
+    train.add_argument("--epsilon", type=float, default=0.0, help="epsilon-soft exploration (mc)")
+    train.add_argument("--every-visit", action="store_true", help="every-visit instead of first-visit returns")
+    train.add_argument("--no-exploring-starts", action="store_true", help="start where the env starts")
+    train.add_argument(
+        "--policy", default="optimal", help="mc-prediction: 'optimal' (by DP), 'random', or a saved mc model"
+    )
+    train.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs")
+    train.add_argument("--save", default=None, help="where to save the model (.zip)")
+    train.add_argument("--tensorboard", default=None, help="tensorboard log folder")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--verbose", type=int, default=0)
+    train.set_defaults(func=cmd_train)
+
+    show = sub.add_parser("show", help="print a saved model's policy and values")
+    show.add_argument("path")
+    show.add_argument("--png", default=None, help="also save a picture there")
+    show.set_defaults(func=cmd_show)
+
+    evaluate = sub.add_parser("evaluate", help="mean and std of the return of a saved model")
+    evaluate.add_argument("path")
+    evaluate.add_argument("--episodes", type=_positive_int, default=100)
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--stochastic", action="store_true", help="sample the epsilon-soft policy")
+    evaluate.set_defaults(func=cmd_evaluate)
     return parser
 
 
@@ -18,4 +354,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    return 0
+    try:
+        return args.func(args)
+    except CliError as error:
+        print(f"sb3-mc {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except (ImportError, OSError) as error:
+        print(f"sb3-mc {args.command}: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"sb3-mc {args.command}: interrupted", file=sys.stderr)
+        return 130

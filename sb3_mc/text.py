@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from envs.layout import ARROWS, OBSTACLE, TERMINAL, GridLayout
+from sb3_mc.common.tabular_spaces import StateIndexer
 
 
 def grid_layout(env: Any) -> GridLayout | None:
@@ -94,3 +95,125 @@ def side_by_side(left: str, right: str, gap: int = 6, titles: tuple[str, str] | 
     a += [""] * (height - len(a))
     b += [""] * (height - len(b))
     return "\n".join(f"{x:<{width}}{' ' * gap}{y}".rstrip() for x, y in zip(a, b, strict=True))
+
+
+# --------------------------------------------------------------------------- non-grid tabular envs
+def _format_state(observation: Any) -> str:
+    if isinstance(observation, np.ndarray):
+        return "[" + ", ".join(str(int(v)) for v in observation) + "]"
+    return str(observation)
+
+
+def state_table(
+    indexer: StateIndexer,
+    values: np.ndarray,
+    policy: np.ndarray | None = None,
+    action_names: list[str] | None = None,
+    counts: np.ndarray | None = None,
+    only_visited: bool = True,
+    max_rows: int | None = None,
+    digits: int = 4,
+) -> str:
+    """A plain-text table of state (as its observation), greedy action, value (`-`: no estimate) and visits.
+
+    `counts` may be per state (S,) or per state-action pair (S, A), summed over the actions. With
+    `only_visited`, only states with visits are listed (without `counts`: states whose value is not NaN).
+    `max_rows` cuts the table after that many states, with a line saying how many were left out.
+    """
+    n = indexer.n_states
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (n,):
+        raise ValueError(f"values must have shape ({n},) for this observation space, got {values.shape}")
+    if policy is not None:
+        policy = np.asarray(policy)
+        if policy.shape != (n,):
+            raise ValueError(f"policy must have shape ({n},) for this observation space, got {policy.shape}")
+        if action_names is not None and policy.size and not (0 <= policy.min() and policy.max() < len(action_names)):
+            raise ValueError(f"policy has actions outside 0..{len(action_names) - 1} ({len(action_names)} names)")
+    if counts is not None:
+        counts = np.asarray(counts)
+        if counts.ndim == 2 and counts.shape[0] == n:
+            counts = counts.sum(axis=1)
+        if counts.shape != (n,):
+            raise ValueError(f"counts must have shape ({n},) or ({n}, n_actions), got {counts.shape}")
+    if max_rows is not None and (isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1):
+        raise ValueError(f"max_rows must be a positive integer or None, got {max_rows!r}")
+
+    if not only_visited:
+        states = np.arange(n)
+    elif counts is not None:
+        states = np.flatnonzero(counts > 0)
+    else:
+        states = np.flatnonzero(~np.isnan(values))
+    hidden = 0
+    if max_rows is not None and states.size > max_rows:
+        hidden = states.size - max_rows
+        states = states[:max_rows]
+
+    observations = [_format_state(indexer.observation(s)) for s in states]
+    columns: list[tuple[str, list[str], str]] = [("state", observations, "<")]
+    if policy is not None:
+        names = [str(action_names[int(policy[s])]) if action_names else str(int(policy[s])) for s in states]
+        columns.append(("action", names, "<"))
+    shown = ["-" if np.isnan(values[s]) else f"{values[s]:.{digits}f}" for s in states]
+    columns.append(("value", shown, ">"))
+    if counts is not None:
+        columns.append(("visits", [str(int(counts[s])) for s in states], ">"))
+
+    widths = [max([len(header), *(len(cell) for cell in cells)]) for header, cells, _ in columns]
+    lines = [
+        "  ".join(f"{header:{align}{w}}" for (header, _, align), w in zip(columns, widths, strict=True)).rstrip(),
+        "  ".join("-" * w for w in widths),
+    ]
+    for i in range(states.size):
+        cells = (f"{cells[i]:{align}{w}}" for (_, cells, align), w in zip(columns, widths, strict=True))
+        lines.append("  ".join(cells).rstrip())
+    if states.size == 0:
+        lines.append("(no visited states)" if only_visited else "(no states)")
+    if hidden:
+        lines.append(f"... {hidden} more states not shown")
+    if "-" in shown:
+        lines.append("(- : no estimate, the state was never visited)")
+    return "\n".join(lines)
+
+
+#: Blackjack-v1: Tuple(Discrete(32), Discrete(11), Discrete(2)), state = (player_sum * 11 + dealer) * 2 + usable_ace.
+BLACKJACK_SHAPE = (32, 11, 2)
+BLACKJACK_STATES = 32 * 11 * 2
+BLACKJACK_SUMS = tuple(range(21, 11, -1))
+BLACKJACK_DEALER = tuple(range(1, 11))
+
+
+def blackjack_index(player_sum: int, dealer: int, usable_ace: int) -> int:
+    """The state index of a Blackjack-v1 observation `(player_sum, dealer, usable_ace)`."""
+    return (player_sum * 11 + dealer) * 2 + usable_ace
+
+
+def blackjack_policy_text(policy: np.ndarray) -> str:
+    """A Blackjack policy as Sutton & Barto's Figure 5.2: `S` stick (0), `H` hit (1), for player sums 21..12.
+
+    Two blocks, "usable ace" and "no usable ace"; columns are the dealer's showing card A, 2 .. 10.
+    """
+    policy = np.asarray(policy)
+    if policy.shape != (BLACKJACK_STATES,):
+        raise ValueError(
+            f"a Blackjack-v1 policy must have shape ({BLACKJACK_STATES},) (32 sums x 11 dealer cards x 2), "
+            f"got {policy.shape}"
+        )
+    header = "sum" + "".join(f"{'A' if d == 1 else d:>3}" for d in BLACKJACK_DEALER)
+    blocks = []
+    for ace, name in ((1, "usable ace"), (0, "no usable ace")):
+        lines = [name, header]
+        for total in BLACKJACK_SUMS:
+            row = f"{total:>3}"
+            for dealer in BLACKJACK_DEALER:
+                action = policy[blackjack_index(total, dealer, ace)]
+                if action not in (0, 1):
+                    raise ValueError(
+                        f"Blackjack actions are 0 (stick) and 1 (hit); the policy has {action!r} at "
+                        f"(player sum {total}, dealer {dealer}, usable ace {ace})"
+                    )
+                row += f"{'S' if action == 0 else 'H':>3}"
+            lines.append(row)
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)

@@ -70,7 +70,10 @@ def test_text_pictures():
 
 def test_demo_prints_the_world_and_its_solution():
     out = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "demo_world.py")], capture_output=True, text=True, check=True
+        [sys.executable, str(ROOT / "examples" / "demo_world.py"), "--no-train"],
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout
     assert "- - - *\n- # - *\nO - - -" in out
     for line in OPTIMAL_PICTURE.splitlines():

@@ -1,0 +1,120 @@
+"""Where the steps of running episodes are kept until the episodes finish."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class EpisodeBatch:
+    """Finished episodes as (time, episode) arrays padded past each episode's length (`valid` is False there)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    valid: np.ndarray
+    lengths: np.ndarray
+    envs: np.ndarray
+
+
+class EpisodeLog:
+    """A ring of the last `capacity` vectorized steps: row = step, column = env.
+
+    Writing a step is three contiguous row writes. Each env's running episode is the stretch of its column
+    since `start[env]`. A finished episode is only noted (`end`); its rows stay in the ring until the
+    pending episodes are gathered together (`pop_pending`), so that learning can work on large batches.
+    The ring doubles whenever a running or pending episode would otherwise be overwritten.
+    """
+
+    def __init__(self, n_envs: int, capacity: int = 256) -> None:
+        self.n_envs = n_envs
+        self.capacity = capacity
+        # SB3 VecEnvs hand rewards over as float32, so float32 storage loses nothing; returns are float64.
+        self.states = np.zeros((capacity, n_envs), dtype=np.int64)
+        self.actions = np.zeros((capacity, n_envs), dtype=np.int32)
+        self.rewards = np.zeros((capacity, n_envs), dtype=np.float32)
+        self.t = 0
+        self.start = np.zeros(n_envs, dtype=np.int64)
+        self._oldest = 0
+        self._pending: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
+        self.n_pending = 0
+
+    def clear(self) -> None:
+        """Forget every running and pending episode (the env was reset)."""
+        self.t = 0
+        self.start[:] = 0
+        self._oldest = 0
+        self._pending.clear()
+        self.n_pending = 0
+
+    def lengths(self) -> np.ndarray:
+        """Steps taken so far in each env's running episode."""
+        return self.t - self.start
+
+    def _true_oldest(self) -> int:
+        oldest = int(self.start.min())
+        if self._pending:
+            oldest = min(oldest, min(int(starts.min()) for _, starts, _, _ in self._pending))
+        return oldest
+
+    def append(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
+        if self.t - self._oldest >= self.capacity:
+            self._oldest = self._true_oldest()
+            if self.t - self._oldest >= self.capacity:
+                self._grow()
+        row = self.t % self.capacity
+        self.states[row] = states
+        self.actions[row] = actions
+        self.rewards[row] = rewards
+        self.t += 1
+
+    def longest(self) -> int:
+        """Length of the longest running episode."""
+        return self.t - int(self.start.min())
+
+    def _grow(self) -> None:
+        new_capacity = self.capacity * 2
+        live = np.arange(self._oldest, self.t)
+        old_rows, new_rows = live % self.capacity, live % new_capacity
+        for name in ("states", "actions", "rewards"):
+            old = getattr(self, name)
+            new = np.zeros((new_capacity, self.n_envs), dtype=old.dtype)
+            new[new_rows] = old[old_rows]
+            setattr(self, name, new)
+        self.capacity = new_capacity
+
+    def end(self, envs: np.ndarray, truncated: np.ndarray) -> None:
+        """The running episodes of `envs` end with the last appended step; their next episodes start now."""
+        self._pending.append((envs, self.start[envs], self.t, truncated))
+        self.n_pending += envs.size
+        self.start[envs] = self.t
+
+    def pop_pending(self) -> tuple[EpisodeBatch, np.ndarray]:
+        """All pending episodes as one batch (in the order they ended), with their truncation flags."""
+        if len(self._pending) == 1:
+            envs, starts, end, truncated = self._pending[0]
+            ends = end
+        else:
+            envs = np.concatenate([p[0] for p in self._pending])
+            starts = np.concatenate([p[1] for p in self._pending])
+            ends = np.concatenate([np.full(p[0].size, p[2], dtype=np.int64) for p in self._pending])
+            truncated = np.concatenate([p[3] for p in self._pending])
+        self._pending.clear()
+        self.n_pending = 0
+        lengths = ends - starts
+        longest = int(lengths.max()) if lengths.size else 0
+        steps = np.arange(longest)[:, None]
+        valid = steps < lengths[None, :]
+        rows = (starts[None, :] + steps) % self.capacity
+        cols = envs[None, :]
+        batch = EpisodeBatch(
+            states=self.states[rows, cols],
+            actions=self.actions[rows, cols],
+            rewards=np.where(valid, self.rewards[rows, cols].astype(np.float64), 0.0),
+            valid=valid,
+            lengths=lengths,
+            envs=envs,
+        )
+        return batch, truncated

@@ -1,0 +1,353 @@
+"""`TabularMonteCarlo`: the SB3 learn loop shared by Monte Carlo control and prediction.
+
+It steps the VecEnv, keeps the steps of running episodes in an `EpisodeLog`, and hands every batch of
+finished episodes to the subclass's `_train`. Callbacks, logging, progress bar, exact step counts and
+episodes that continue across `learn` calls follow SB3's conventions.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+import zipfile
+from typing import Any, TypeVar
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
+from sb3_mc.common.exploring_starts import ExploringStarts
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+
+SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
+
+
+def check_unit_interval(name: str, value: float, low_open: bool, allow_zero: bool = False) -> float:
+    """Validate a hyperparameter in (0, 1] (low_open) or [0, 1]; raise ValueError naming it."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    ok = (0.0 < value <= 1.0) if low_open and not allow_zero else (0.0 <= value <= 1.0)
+    if not ok:
+        interval = "(0, 1]" if low_open and not allow_zero else "[0, 1]"
+        raise ValueError(f"{name} must be in {interval}, got {value!r}")
+    return value
+
+
+def _check_env_spaces(env: Any) -> None:
+    if env is None or isinstance(env, str):
+        return
+    check_tabular_spaces(env.observation_space, env.action_space)
+
+
+def env_randomizes_starts(env: VecEnv) -> bool | None:
+    """Whether the VecEnv's episodes start in random states: True, False, or None when it cannot tell."""
+    try:
+        if any(env.env_is_wrapped(ExploringStarts)):
+            return True
+    except (AttributeError, NotImplementedError):
+        pass
+    for attr in ("exploring_starts", "initial_state_distrib"):
+        try:
+            value = env.get_attr(attr, indices=[0])[0]
+        except (AttributeError, NotImplementedError):
+            continue
+        if attr == "exploring_starts":
+            return bool(value)
+        return bool(np.count_nonzero(np.asarray(value)) > 1)
+    return None
+
+
+class TabularMonteCarlo(BaseAlgorithm):
+    """Base of the tabular Monte Carlo algorithms (not used directly).
+
+    Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and
+    `_train(batch, truncated)`, which learns from a batch of finished episodes.
+    """
+
+    def __init__(
+        self,
+        policy: str | type,
+        env: GymEnv | str | None,
+        gamma: float = 1.0,
+        first_visit: bool = True,
+        learn_from_truncated: bool = True,
+        max_episode_steps: int | None = 10_000,
+        episodes_per_update: int | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self.gamma = check_unit_interval("gamma", gamma, low_open=True)
+        if not isinstance(first_visit, (bool, np.bool_)):
+            raise ValueError(f"first_visit must be True (first-visit MC) or False (every-visit), got {first_visit!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        if str(device) not in ("cpu", "auto"):
+            warnings.warn(f"tabular tables live on the CPU; device={device!r} is ignored", stacklevel=2)
+        if episodes_per_update is not None and (
+            isinstance(episodes_per_update, bool)
+            or not isinstance(episodes_per_update, (int, np.integer))
+            or episodes_per_update < 1
+        ):
+            raise ValueError(f"episodes_per_update must be a positive integer or None, got {episodes_per_update!r}")
+        _check_env_spaces(env)
+        self.episodes_per_update = None if episodes_per_update is None else int(episodes_per_update)
+        self.first_visit = bool(first_visit)
+        self.learn_from_truncated = bool(learn_from_truncated)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        super().__init__(
+            policy=policy,
+            env=env,
+            learning_rate=0.0,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device="cpu",
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Discrete,),
+        )
+        if getattr(self, "observation_space", None) is not None:
+            check_tabular_spaces(self.observation_space, self.action_space)
+        self._n_updates = 0
+        self._last_update_changes = 0
+        self._log: EpisodeLog | None = None
+        self._at_start: np.ndarray | None = None
+        self._long_episode_warned = False
+
+    # ------------------------------------------------------------------------------------- set-up
+    def _setup_common(self) -> None:
+        """What every subclass's `_setup_model` needs: the state indexer and a random generator."""
+        self.indexer = StateIndexer(self.observation_space)
+        self.n_states = self.indexer.n_states
+        self.n_actions = int(self.action_space.n)
+        self._action_start = int(self.action_space.start)
+        self._rng = np.random.default_rng(self.seed)
+        self._log = None
+        self._at_start = None
+        self._truncation_key = "TimeLimit.truncated"
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        super().set_random_seed(seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "_log",
+            "_at_start",
+            "_rng",
+            "indexer",
+            "_last_obs",
+            "_block_u",
+            "_block_a",
+        ]
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        _check_env_spaces(env)
+        super().set_env(env, force_reset=force_reset)
+        self._log = None
+
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
+        """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
+        if isinstance(env, str):
+            import gymnasium as gym
+
+            env = gym.make(env)
+        try:
+            model = super().load(path, env=env, device="cpu", **kwargs)
+        except FileNotFoundError:
+            raise
+        except ValueError as error:
+            if "spaces do not match" in str(error):
+                raise ValueError(f"cannot load {path} into this env: {error}") from error
+            raise ValueError(f"{path} is not a saved {cls.__name__} model: {error}") from error
+        except (zipfile.BadZipFile, KeyError, RuntimeError, EOFError, TypeError, AttributeError) as error:
+            raise ValueError(
+                f"{path} is not a readable {cls.__name__} model ({type(error).__name__}: {error})"
+            ) from error
+        if not isinstance(model, cls):
+            raise ValueError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}")
+        return model
+
+    # ------------------------------------------------------------------------------------ learning
+    def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _train(self, batch: EpisodeBatch) -> None:
+        raise NotImplementedError
+
+    def _on_learn_start(self) -> None:
+        """Hook run once per `learn` call, after the env is ready."""
+
+    def learn(
+        self: SelfTabular,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = 100,
+        tb_log_name: str = "MonteCarlo",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTabular:
+        """Train for `total_timesteps` env steps (the first multiple of n_envs at or past it).
+
+        :param total_timesteps: env steps to take (summed over the envs)
+        :param callback: SB3 callback(s), called once per vectorized step; returning False stops training
+        :param log_interval: dump the logs every this many finished episodes (None: never)
+        :param tb_log_name: tensorboard run name (runs are numbered `<tb_log_name>_<n>`)
+        :param reset_num_timesteps: False continues the counters and the running episodes
+        :param progress_bar: show a progress bar (needs tqdm and rich)
+        """
+        if self.env is None:
+            raise ValueError("this model has no env: pass one to the constructor, to load(), or call set_env()")
+        if (
+            isinstance(total_timesteps, bool)
+            or not isinstance(total_timesteps, (int, np.integer))
+            or total_timesteps < 0
+        ):
+            raise ValueError(f"total_timesteps must be a non-negative integer, got {total_timesteps!r}")
+        if log_interval is not None and (not isinstance(log_interval, (int, np.integer)) or log_interval < 1):
+            raise ValueError(f"log_interval must be a positive integer or None, got {log_interval!r}")
+        env_was_reset = reset_num_timesteps or self._last_obs is None
+        total_timesteps, callback = self._setup_learn(
+            int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        n_envs = self.env.num_envs
+        self._episodes_per_update = self.episodes_per_update or 16
+        if env_was_reset or self._log is None or self._log.n_envs != n_envs:
+            self._log = EpisodeLog(n_envs)
+            self._at_start = np.ones(n_envs, dtype=bool)
+        self._on_learn_start()
+        callback.on_training_start(locals(), globals())
+        try:
+            self._run(total_timesteps, callback, log_interval)
+        finally:
+            self._flush()
+        callback.on_training_end()
+        return self
+
+    def _run(self, total_timesteps: int, callback: BaseCallback, log_interval: int | None) -> None:
+        env, log, indexer = self.env, self._log, self.indexer
+        n_envs = env.num_envs
+        limit = self.max_episode_steps
+        next_log = (self._episode_num // log_interval + 1) * log_interval if log_interval else None
+        while self.num_timesteps < total_timesteps:
+            states = indexer.index_batch(self._last_obs)
+            actions = self._select_actions(states, self._at_start)
+            env_actions = actions + self._action_start if self._action_start else actions
+            new_obs, rewards, dones, infos = env.step(env_actions)
+            self.num_timesteps += n_envs
+            log.append(states, actions, rewards)
+            finished = np.flatnonzero(dones)
+            if finished.size:
+                self._finish(finished, infos)
+            if limit is not None and log.t - log._oldest >= limit:
+                log._oldest = log._true_oldest()
+                if log.longest() >= limit:
+                    self._cut_long_episodes(limit)
+            self._at_start = np.asarray(dones, dtype=bool)
+            self._last_obs = new_obs
+            self._last_episode_starts = self._at_start
+            self._current_progress_remaining = 1.0 - self.num_timesteps / total_timesteps if total_timesteps else 0.0
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if next_log is not None and self._episode_num >= next_log:
+                if self.logger.output_formats:
+                    self.dump_logs()
+                next_log = (self._episode_num // log_interval + 1) * log_interval
+
+    def _finish(self, finished: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """Record the finished episodes' statistics; learn once enough of them are pending."""
+        truncated = np.zeros(finished.size, dtype=bool)
+        key = self._truncation_key
+        for j, i in enumerate(finished.tolist()):
+            info = infos[i]
+            if info.get(key, False):
+                truncated[j] = True
+            episode = info.get("episode")
+            if episode is not None:
+                self.ep_info_buffer.append(episode)
+            success = info.get("is_success")
+            if success is not None:
+                self.ep_success_buffer.append(success)
+        self._episode_num += finished.size
+        self._log.end(finished, truncated)
+        if self._log.n_pending >= self._episodes_per_update:
+            self._flush()
+
+    def _flush(self) -> None:
+        """Learn from every pending finished episode."""
+        if self._log is not None and self._log.n_pending:
+            self._learn_from(*self._log.pop_pending())
+
+    def _cut_long_episodes(self, limit: int) -> None:
+        """Treat running episodes of `limit` steps as truncated there, so that nothing grows without bound."""
+        envs = np.flatnonzero(self._log.lengths() >= limit)
+        if not self._long_episode_warned:
+            self._long_episode_warned = True
+            warnings.warn(
+                f"an episode has run {limit} steps without ending (the env has no time limit, or the policy "
+                f"loops): {type(self).__name__} learns from it as from a truncated episode and goes on; wrap the "
+                "env in gymnasium.wrappers.TimeLimit, use epsilon > 0 or set max_episode_steps",
+                stacklevel=3,
+            )
+        self._log.end(envs, np.ones(envs.size, dtype=bool))
+        self._flush()
+
+    def _learn_from(self, batch: EpisodeBatch, truncated: np.ndarray) -> None:
+        if not self.learn_from_truncated and truncated.any():
+            keep = ~truncated
+            if not keep.any():
+                return
+            longest = int(batch.lengths[keep].max())
+            batch = EpisodeBatch(
+                states=batch.states[:longest, keep],
+                actions=batch.actions[:longest, keep],
+                rewards=batch.rewards[:longest, keep],
+                valid=batch.valid[:longest, keep],
+                lengths=batch.lengths[keep],
+                envs=batch.envs[keep],
+            )
+        self._train(batch)
+        self._n_updates += 1
+
+    # ------------------------------------------------------------------------------------- logging
+    def _record_train_stats(self) -> None:
+        """Subclasses record their `train/` figures here."""
+
+    def dump_logs(self) -> None:
+        """Write the logs: episodes, fps, episode return and length, and the subclass's `train/` figures."""
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+        if self.ep_success_buffer:
+            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_train_stats()
+        self.logger.dump(step=self.num_timesteps)

@@ -1,0 +1,103 @@
+"""Mapping tabular observations (Discrete, MultiDiscrete, Tuple of Discrete) to one state index."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+SUPPORTED = "Discrete, MultiDiscrete (1-D) or Tuple of Discrete observations and Discrete actions"
+
+
+def check_tabular_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """Raise a ValueError unless the spaces are tabular: what a Q table can be indexed by."""
+    if not isinstance(action_space, spaces.Discrete):
+        raise ValueError(f"the action space must be Discrete (tabular methods need {SUPPORTED}), got {action_space}")
+    StateIndexer(observation_space)
+
+
+class StateIndexer:
+    """Numbers every observation of a tabular space 0..n_states-1 (row-major over the components).
+
+    `start` offsets of Discrete and MultiDiscrete spaces are honoured, so `Discrete(3, start=-1)` maps -1, 0, 1
+    to 0, 1, 2. Blackjack's `Tuple(Discrete(32), Discrete(11), Discrete(2))` has 704 states.
+    """
+
+    def __init__(self, space: spaces.Space) -> None:
+        self.space = space
+        if isinstance(space, spaces.Discrete):
+            self.kind = "discrete"
+            sizes, starts = [int(space.n)], [int(space.start)]
+        elif isinstance(space, spaces.MultiDiscrete):
+            if space.nvec.ndim != 1:
+                raise ValueError(f"a MultiDiscrete observation space must be 1-D, got nvec of shape {space.nvec.shape}")
+            self.kind = "multidiscrete"
+            sizes, starts = [int(n) for n in space.nvec], [int(s) for s in np.broadcast_to(space.start, space.shape)]
+        elif isinstance(space, spaces.Tuple) and len(space.spaces) > 0:
+            if not all(isinstance(sub, spaces.Discrete) for sub in space.spaces):
+                raise ValueError(f"a Tuple observation space must hold only Discrete spaces; got {space}. {SUPPORTED}")
+            self.kind = "tuple"
+            sizes, starts = [int(s.n) for s in space.spaces], [int(s.start) for s in space.spaces]
+        else:
+            raise ValueError(f"unsupported observation space {space}: tabular methods need {SUPPORTED}")
+        self.sizes = np.array(sizes, dtype=np.int64)
+        self.starts = np.array(starts, dtype=np.int64)
+        self.n_states = int(np.prod(self.sizes))
+        self._offset = int(self.starts[0]) if self.kind == "discrete" else 0
+
+    def index_batch(self, obs: Any) -> np.ndarray:
+        """State indices of a batch as a VecEnv returns it (no checks: the hot path of `learn`)."""
+        if self.kind == "discrete":
+            if not (isinstance(obs, np.ndarray) and obs.dtype == np.int64 and obs.ndim == 1):
+                obs = np.asarray(obs, dtype=np.int64).reshape(-1)
+            return obs - self._offset if self._offset else obs
+        if self.kind == "tuple":
+            obs = np.stack([np.asarray(part, dtype=np.int64).reshape(-1) for part in obs], axis=-1)
+        else:
+            obs = np.asarray(obs, dtype=np.int64)
+        return np.ravel_multi_index(tuple((obs - self.starts).T), tuple(self.sizes))
+
+    def index(self, obs: Any) -> tuple[np.ndarray, bool]:
+        """State indices of one observation or a batch, checked; also whether the input was a batch."""
+        if self.kind == "discrete":
+            arr = np.asarray(obs)
+            vectorized = arr.ndim >= 1
+            parts = arr.reshape(-1, 1)
+        elif self.kind == "multidiscrete":
+            arr = np.asarray(obs)
+            if arr.shape == self.space.shape:
+                vectorized, parts = False, arr.reshape(1, -1)
+            elif arr.ndim == 2 and arr.shape[1:] == self.space.shape:
+                vectorized, parts = True, arr
+            else:
+                raise ValueError(f"observation of shape {arr.shape} does not fit {self.space}")
+        else:
+            if isinstance(obs, np.ndarray) and obs.ndim == 2:
+                vectorized, parts = True, obs
+            elif isinstance(obs, (tuple, list)) and len(obs) == len(self.sizes):
+                arrays = [np.asarray(p) for p in obs]
+                vectorized = any(a.ndim >= 1 for a in arrays)
+                parts = np.stack([a.reshape(-1) for a in arrays], axis=-1)
+            elif isinstance(obs, np.ndarray) and obs.shape == (len(self.sizes),):
+                vectorized, parts = False, obs.reshape(1, -1)
+            else:
+                raise ValueError(f"observation {obs!r} does not fit {self.space}")
+        if parts.dtype.kind not in "iub":
+            if not np.all(np.isfinite(parts)) or not np.all(parts == np.round(parts)):
+                raise ValueError(f"observation {obs!r} is not made of integers; the space is {self.space}")
+        parts = parts.astype(np.int64)
+        local = parts - self.starts
+        if np.any(local < 0) or np.any(local >= self.sizes):
+            raise ValueError(f"observation {obs!r} is outside the observation space {self.space}")
+        return np.ravel_multi_index(tuple(local.T), tuple(self.sizes)), vectorized
+
+    def observation(self, state: int) -> Any:
+        """The observation of a state index (an int, a tuple or an array, as the space has them)."""
+        local = np.unravel_index(int(state), tuple(self.sizes))
+        values = [int(v) + int(s) for v, s in zip(local, self.starts, strict=True)]
+        if self.kind == "discrete":
+            return values[0]
+        if self.kind == "tuple":
+            return tuple(values)
+        return np.array(values, dtype=self.space.dtype)

@@ -1,0 +1,276 @@
+"""`MonteCarloControl`: Monte Carlo control with exploring starts or epsilon-soft policies (Sutton & Barto 5.3-5.4)."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_mc.common.averaging import accumulate, effective_samples
+from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.common.exploring_starts import make_with_exploring_starts
+from sb3_mc.common.returns import discounted_returns, first_visit_mask
+from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, check_unit_interval, env_randomizes_starts
+from sb3_mc.mc_control.policies import TabularPolicy
+
+SelfMonteCarloControl = TypeVar("SelfMonteCarloControl", bound="MonteCarloControl")
+
+
+def _check_epsilon(epsilon: float | Callable[[float], float]) -> float | Callable[[float], float]:
+    if callable(epsilon):
+        for progress in (1.0, 0.5, 0.0):
+            check_unit_interval(f"epsilon schedule at progress_remaining={progress}", epsilon(progress), low_open=False)
+        return epsilon
+    return check_unit_interval("epsilon", epsilon, low_open=False)
+
+
+class MonteCarloControl(TabularMonteCarlo):
+    """Tabular Monte Carlo control: generalised policy iteration from the returns of finished episodes.
+
+    Every batch of finished episodes (those that ended in the same vectorized step) is evaluated at once:
+    returns, first-visit masks and the averaging are array operations over all of them. The greedy policy
+    is then improved in the states those episodes visited.
+
+    Exploration comes from exploring starts (Sutton & Barto 5.3: the first action of every episode is
+    uniformly random and the start state comes from the env, e.g. `GridWorld4x3-v0` with
+    `exploring_starts=True` or the `ExploringStarts` wrapper), from an epsilon-soft behaviour policy
+    (5.4), or both.
+
+    Episodes cut by a time limit count as if they had ended there (`learn_from_truncated=True`): the
+    returns of a policy that loops until the limit are then as bad as they look, which is what drives the
+    greedy policy out of the loop. With `learn_from_truncated=False` they are ignored.
+
+    :param policy: "TabularPolicy" (or the class)
+    :param env: the environment (a Gymnasium env, an env id, or a VecEnv) with tabular spaces. An env id is made
+        with random start states when exploring_starts=True (the grid worlds' own option, or `ExploringStarts`)
+    :param gamma: discount factor in (0, 1]; 1 is the textbook choice for episodic tasks
+    :param exploring_starts: make the first action of every episode uniformly random
+    :param first_visit: average the return of the first visit of each state-action pair per episode
+        (False: every visit)
+    :param alpha: None for (recency-weighted) sample averages, or a constant step size in (0, 1]
+    :param recency: with alpha=None, the i-th return of a pair weighs i (i+1) ... (i+recency-1), the step size
+        (1 + recency) / (n + recency). 0 is the plain sample average (1/n). The default 3 forgets the returns of
+        the early, bad policies of generalised policy iteration quickly (their weight falls like (n0/n)**4)
+        while the noise still averages out (about 2.3x the variance of a plain mean): it is what lets the
+        4x3 world reach its optimal policy in tens of thousands of episodes instead of hundreds of thousands.
+    :param epsilon: probability of a uniformly random action at every step (on-policy epsilon-soft control),
+        a float in [0, 1] or an SB3 schedule (callable of progress_remaining); 0 means greedy behaviour
+    :param switch_margin: the greedy action of a state changes only when another action's value exceeds it by
+        more than this; 0 is the plain greedy policy (ties keep the current action, else the lowest index)
+    :param switch_confidence: z >= 0: the switch also needs the gain to exceed z standard errors of the difference
+        of the two estimates (from the spread of their returns). It damps flips on noise between near-tied
+        actions, but it can also hold a wrong policy in place for long, since the better action is then only
+        sampled by exploration; 0 (the default) is the plain greedy policy
+    :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
+    :param max_episode_steps: the longest stretch of an episode that is kept: an episode still running after
+        this many steps (an env without a time limit and a greedy policy that loops) is learnt from as
+        truncated there, with a warning, and goes on as a new stretch; None keeps everything
+    :param episodes_per_update: evaluate and improve once at least this many episodes have finished since the
+        last update; None means 16 (1 is the textbook's update after every episode)
+    :param policy_kwargs: extra arguments of the policy (`q_init`: initial Q value)
+    :param stats_window_size: episodes averaged for the rollout/ logs
+    :param tensorboard_log: tensorboard log folder (None: no tensorboard)
+    :param verbose: 0 silent, 1 logs
+    :param seed: seed of every random generator involved (env, exploration)
+    :param device: the tables live on the CPU; "cpu" or "auto"
+    :param _init_setup_model: build the tables at construction (False when loading)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
+    policy: TabularPolicy
+
+    def __init__(
+        self,
+        policy: str | type[TabularPolicy],
+        env: GymEnv | str | None,
+        gamma: float = 1.0,
+        exploring_starts: bool = True,
+        first_visit: bool = True,
+        alpha: float | None = None,
+        recency: int = 3,
+        epsilon: float | Callable[[float], float] = 0.0,
+        switch_margin: float = 0.0,
+        switch_confidence: float = 0.0,
+        learn_from_truncated: bool = True,
+        max_episode_steps: int | None = 10_000,
+        episodes_per_update: int | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self.alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
+        if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
+            raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
+        self.recency = int(recency)
+        self.epsilon = _check_epsilon(epsilon)
+        try:
+            self.switch_margin = float(switch_margin)
+        except (TypeError, ValueError):
+            raise ValueError(f"switch_margin must be a number >= 0, got {switch_margin!r}") from None
+        if not (self.switch_margin >= 0.0 and np.isfinite(self.switch_margin)):
+            raise ValueError(f"switch_margin must be a finite number >= 0, got {switch_margin!r}")
+        try:
+            self.switch_confidence = float(switch_confidence)
+        except (TypeError, ValueError):
+            raise ValueError(f"switch_confidence must be a number >= 0, got {switch_confidence!r}") from None
+        if not (self.switch_confidence >= 0.0 and np.isfinite(self.switch_confidence)):
+            raise ValueError(f"switch_confidence must be a finite number >= 0, got {switch_confidence!r}")
+        if not isinstance(exploring_starts, (bool, np.bool_)):
+            raise ValueError(f"exploring_starts must be True or False, got {exploring_starts!r}")
+        self.exploring_starts = bool(exploring_starts)
+        self.exploration_rate = self.epsilon(1.0) if callable(self.epsilon) else self.epsilon
+        if isinstance(env, str) and self.exploring_starts:
+            env = make_with_exploring_starts(env)
+        super().__init__(
+            policy=policy,
+            env=env,
+            gamma=gamma,
+            first_visit=first_visit,
+            learn_from_truncated=learn_from_truncated,
+            max_episode_steps=max_episode_steps,
+            episodes_per_update=episodes_per_update,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+        )
+        self._exploring_starts_warned = False
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self._setup_common()
+        self.policy = self.policy_class(self.observation_space, self.action_space, **self.policy_kwargs)
+        self.policy = self.policy.to(self.device)
+        self.policy.seed(self.seed)
+        self.policy.epsilon = float(self.exploration_rate)
+        self._bind_tables()
+
+    def _bind_tables(self) -> None:
+        self._block_u = np.empty((0, 0))
+        self._block_pos = self._RANDOM_BLOCK
+        self._q = self.policy.q_values
+        self._n = self.policy.counts
+        self._greedy = self.policy.greedy
+        self._q_sq = self.policy.q_sq_values
+        self._q_flat = self._q.reshape(-1)
+        self._q_sq_flat = self._q_sq.reshape(-1)
+        self._n_flat = self._n.reshape(-1)
+
+    def set_parameters(self, *args: Any, **kwargs: Any) -> None:
+        super().set_parameters(*args, **kwargs)
+        self._bind_tables()
+
+    # --------------------------------------------------------------------------- the tables, in numpy
+    @property
+    def q_table(self) -> np.ndarray:
+        """Q(s, a), (n_states, n_actions) float64; a view: writing to it changes the model."""
+        return self.policy.q_values
+
+    @property
+    def visit_counts(self) -> np.ndarray:
+        """Returns averaged into each Q(s, a), (n_states, n_actions) int64; a view."""
+        return self.policy.counts
+
+    @property
+    def greedy_policy(self) -> np.ndarray:
+        """The greedy action of every state (0-based), (n_states,) int64; a view."""
+        return self.policy.greedy
+
+    # ----------------------------------------------------------------------------------- learning
+    def _on_learn_start(self) -> None:
+        if self.exploring_starts and not self._exploring_starts_warned and env_randomizes_starts(self.env) is False:
+            self._exploring_starts_warned = True
+            warnings.warn(
+                "exploring_starts=True makes the first action of each episode random, but this env always starts "
+                "in the same state, so Q of the other states is learnt only where the policy leads; wrap the env "
+                "in sb3_mc.ExploringStarts (or use the grid world's exploring_starts=True), or set epsilon > 0",
+                stacklevel=3,
+            )
+
+    _RANDOM_BLOCK = 256
+
+    def _random_block(self, n_envs: int) -> tuple[np.ndarray, np.ndarray]:
+        """Uniform draws and random actions for the next steps, drawn in blocks (one generator call per block)."""
+        if self._block_pos >= self._RANDOM_BLOCK or self._block_u.shape[1] != n_envs:
+            shape = (self._RANDOM_BLOCK, n_envs)
+            self._block_u = self._rng.random(shape)
+            self._block_a = self._rng.integers(0, self.n_actions, shape)
+            self._block_pos = 0
+        row = self._block_pos
+        self._block_pos += 1
+        return self._block_u[row], self._block_a[row]
+
+    def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
+        actions = self._greedy[states]
+        if callable(self.epsilon):
+            self.exploration_rate = float(self.epsilon(self._current_progress_remaining))
+            self.policy.epsilon = self.exploration_rate
+        explore_all = self.exploration_rate > 0.0
+        if not explore_all and not (self.exploring_starts and at_start.any()):
+            return actions
+        uniform, random_actions = self._random_block(actions.size)
+        explore = uniform < self.exploration_rate if explore_all else at_start
+        if explore_all and self.exploring_starts:
+            explore = explore | at_start
+        return np.where(explore, random_actions, actions)
+
+    def _train(self, batch: EpisodeBatch) -> None:
+        """Evaluate the batch's returns into Q, then make the policy greedy in the states they touched."""
+        returns = discounted_returns(batch.rewards, self.gamma)
+        keys = batch.states * self.n_actions + batch.actions
+        mask = first_visit_mask(keys, batch.valid) if self.first_visit else batch.valid
+        touched = accumulate(
+            self._q_flat, self._n_flat, keys[mask], returns[mask], self.alpha, self.recency, self._q_sq_flat
+        )
+        self._improve(np.unique(touched // self.n_actions))
+
+    def _improve(self, states: np.ndarray) -> None:
+        q = self._q[states]
+        current = self._greedy[states]
+        best = q.argmax(axis=1)
+        rows = np.arange(states.size)
+        threshold = self.switch_margin
+        if self.switch_confidence > 0.0:
+            variance = np.maximum(self._q_sq[states] - q * q, 0.0)
+            se2 = variance / np.maximum(effective_samples(self._n[states], self.alpha, self.recency), 1.0)
+            threshold = threshold + self.switch_confidence * np.sqrt(se2[rows, best] + se2[rows, current])
+        switch = q[rows, best] - q[rows, current] > threshold
+        self._greedy[states[switch]] = best[switch]
+        self._last_update_changes = int(switch.sum())
+
+    def _record_train_stats(self) -> None:
+        visited = self._n.sum(axis=1) > 0
+        self.logger.record("train/states_visited", int(visited.sum()))
+        self.logger.record("train/pairs_visited", int(np.count_nonzero(self._n)))
+        self.logger.record("train/policy_changes", self._last_update_changes)
+        if callable(self.epsilon) or self.exploration_rate > 0:
+            self.logger.record("train/exploration_rate", float(self.exploration_rate))
+
+    def learn(
+        self: SelfMonteCarloControl,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = 100,
+        tb_log_name: str = "MonteCarloControl",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMonteCarloControl:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

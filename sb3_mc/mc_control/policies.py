@@ -1,0 +1,118 @@
+"""`TabularPolicy`: where the Q table lives, with the visit counts and the greedy actions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+
+
+class TabularPolicy(BasePolicy):
+    """A Q table (n_states x n_actions, float64), visit counts and the greedy action of every state.
+
+    Beside Q it keeps the same average of the squared returns, from which the algorithm knows how
+    uncertain each Q value still is.
+
+    All three are registered buffers, so they travel in the policy's `state_dict`: SB3's `save`/`load`,
+    `get_parameters`/`set_parameters` and `policy.save` carry them. The tables stay on the CPU and are
+    also reachable as numpy views (`q_values`, `counts`, `greedy`) that share their memory.
+
+    The greedy action is kept as a table of its own, updated by the algorithm after each batch of
+    episodes, so that ties are broken once and reproducibly rather than anew at every call.
+
+    :param observation_space: Discrete, MultiDiscrete or Tuple of Discrete
+    :param action_space: Discrete
+    :param epsilon: probability of a uniformly random action when `predict(deterministic=False)`
+    :param q_init: initial value of every Q entry
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        epsilon: float = 0.0,
+        q_init: float = 0.0,
+        **kwargs: Any,
+    ) -> None:
+        check_tabular_spaces(observation_space, action_space)
+        if kwargs:
+            raise ValueError(f"TabularPolicy takes epsilon and q_init only; unexpected policy_kwargs {sorted(kwargs)}")
+        super().__init__(observation_space, action_space, normalize_images=False)
+        self.indexer = StateIndexer(observation_space)
+        self.n_states = self.indexer.n_states
+        self.n_actions = int(action_space.n)
+        self.action_start = int(action_space.start)
+        self.epsilon = float(epsilon)
+        self.q_init = float(q_init)
+        self.register_buffer("q_table", th.full((self.n_states, self.n_actions), self.q_init, dtype=th.float64))
+        self.register_buffer("q_sq_table", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
+        self.register_buffer("visit_counts", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
+        self.register_buffer("greedy_actions", th.zeros(self.n_states, dtype=th.int64))
+        self._rng = np.random.default_rng()
+
+    # ------------------------------------------------------------------------------- numpy views
+    @property
+    def q_values(self) -> np.ndarray:
+        return self.q_table.numpy()
+
+    @property
+    def q_sq_values(self) -> np.ndarray:
+        return self.q_sq_table.numpy()
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self.visit_counts.numpy()
+
+    @property
+    def greedy(self) -> np.ndarray:
+        return self.greedy_actions.numpy()
+
+    def seed(self, seed: int | None) -> None:
+        """Seed the generator used for epsilon-soft actions in `predict`."""
+        self._rng = np.random.default_rng(seed)
+
+    # ---------------------------------------------------------------------------------- acting
+    def act(self, states: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Actions (0-based) for state indices: greedy, or epsilon-soft when not deterministic."""
+        actions = self.greedy[states]
+        if not deterministic and self.epsilon > 0.0:
+            explore = self._rng.random(actions.shape) < self.epsilon
+            if explore.any():
+                actions = actions.copy()
+                actions[explore] = self._rng.integers(0, self.n_actions, int(explore.sum()))
+        return actions
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's predict, in numpy: shape `()` for one observation, `(n,)` for a batch, and no recurrent state."""
+        states, vectorized = self.indexer.index(observation)
+        actions = self.act(states, deterministic) + self.action_start
+        if not vectorized:
+            return actions.reshape(()), None
+        return actions, None
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        states = observation.to(th.int64).reshape(-1).cpu().numpy()
+        return th.as_tensor(self.act(states, deterministic) + self.action_start)
+
+    def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        """Greedy (or epsilon-soft) actions for a tensor of state indices."""
+        return self._predict(obs, deterministic)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "epsilon": self.epsilon,
+            "q_init": self.q_init,
+        }

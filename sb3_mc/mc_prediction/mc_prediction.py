@@ -1,0 +1,236 @@
+"""`MonteCarloPrediction`: the value of a given policy from the returns it earns (Sutton & Barto 5.1)."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_mc.common.averaging import accumulate
+from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.common.exploring_starts import make_with_exploring_starts
+from sb3_mc.common.returns import discounted_returns, first_visit_mask
+from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, check_unit_interval, env_randomizes_starts
+from sb3_mc.common.tabular_spaces import StateIndexer
+from sb3_mc.mc_prediction.policies import ValueTablePolicy
+
+SelfMonteCarloPrediction = TypeVar("SelfMonteCarloPrediction", bound="MonteCarloPrediction")
+TargetPolicy = np.ndarray | Callable[[Any], Any] | Any
+
+
+class MonteCarloPrediction(TabularMonteCarlo):
+    """First- or every-visit Monte Carlo prediction: V of a fixed policy, averaged from returns.
+
+    The policy to evaluate is an array of actions (one per state index), a callable from one observation
+    to an action (it may be stochastic), or an SB3 model (anything with `predict`). States that no episode
+    has visited have no estimate: `values` reports them as NaN, `visit_counts` as 0.
+
+    :param policy: the policy to evaluate (array, callable or model)
+    :param env: the environment (a Gymnasium env, an env id, or a VecEnv) with tabular spaces
+    :param gamma: discount factor in (0, 1]
+    :param first_visit: average the return after the first visit of each state per episode (False: every visit)
+    :param exploring_starts: start episodes in random states so that every state gets an estimate; an env id
+        is made with random starts (the grid worlds' option or `ExploringStarts`). Actions always come from
+        the evaluated policy.
+    :param alpha: None for sample averages, or a constant step size in (0, 1]
+    :param recency: with alpha=None, weigh the n-th return like n**recency; 0 (the default) is the plain sample
+        average, right for a fixed policy whose returns do not change over time
+    :param deterministic: passed to `predict` of an SB3 model being evaluated
+    :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
+    :param max_episode_steps: an episode still running after this many steps is learnt from as truncated
+    :param episodes_per_update: average once this many episodes have finished (None: 16)
+    :param stats_window_size: episodes averaged for the rollout/ logs
+    :param tensorboard_log: tensorboard log folder
+    :param verbose: 0 silent, 1 logs
+    :param seed: seed of the env and of any randomness here
+    :param device: the tables live on the CPU; "cpu" or "auto"
+    :param _init_setup_model: build the tables at construction (False when loading)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"ValueTablePolicy": ValueTablePolicy}
+    policy: ValueTablePolicy
+
+    def __init__(
+        self,
+        policy: TargetPolicy,
+        env: GymEnv | str | None,
+        gamma: float = 1.0,
+        first_visit: bool = True,
+        exploring_starts: bool = False,
+        alpha: float | None = None,
+        recency: int = 0,
+        deterministic: bool = True,
+        learn_from_truncated: bool = True,
+        max_episode_steps: int | None = 10_000,
+        episodes_per_update: int | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        loading = isinstance(policy, type) and issubclass(policy, BasePolicy)
+        if not loading and not (
+            isinstance(policy, (np.ndarray, list, tuple)) or callable(policy) or hasattr(policy, "predict")
+        ):
+            raise ValueError(
+                f"policy must be an array of actions per state, a callable from observation to action or a model "
+                f"with predict(), got {type(policy).__name__}"
+            )
+        self.target_policy = None if loading else policy
+        self.alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
+        if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
+            raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
+        self.recency = int(recency)
+        if not isinstance(exploring_starts, (bool, np.bool_)):
+            raise ValueError(f"exploring_starts must be True or False, got {exploring_starts!r}")
+        self.exploring_starts = bool(exploring_starts)
+        self.deterministic = bool(deterministic)
+        if isinstance(env, str) and self.exploring_starts:
+            env = make_with_exploring_starts(env)
+        super().__init__(
+            policy=ValueTablePolicy,
+            env=env,
+            gamma=gamma,
+            first_visit=first_visit,
+            learn_from_truncated=learn_from_truncated,
+            max_episode_steps=max_episode_steps,
+            episodes_per_update=episodes_per_update,
+            policy_kwargs=None,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+        )
+        self._exploring_starts_warned = False
+        self._table = None if loading else self._check_target(self.target_policy)
+        if _init_setup_model:
+            self._setup_model()
+
+    def _check_target(self, target: TargetPolicy) -> np.ndarray | None:
+        """An action array is checked against the spaces (ValueError); callables and models are used as they are."""
+        if target is None or not isinstance(target, (np.ndarray, list, tuple)):
+            return None
+        table = np.asarray(target)
+        n_states = StateIndexer(self.observation_space).n_states
+        n, start = int(self.action_space.n), int(self.action_space.start)
+        if table.shape != (n_states,):
+            raise ValueError(f"the policy array must hold one action per state, shape ({n_states},), got {table.shape}")
+        if table.dtype.kind not in "iu" or table.min() < start or table.max() >= start + n:
+            raise ValueError(f"the policy array must hold integer actions in {start}..{start + n - 1}")
+        return table.astype(np.int64)
+
+    def _setup_model(self) -> None:
+        self._setup_common()
+        self.policy = self.policy_class(self.observation_space, self.action_space).to(self.device)
+        self._table = self._check_target(self.target_policy) if self.target_policy is not None else None
+        self._bind_tables()
+
+    def _bind_tables(self) -> None:
+        self._v = self.policy.values
+        self._n = self.policy.counts
+
+    def set_parameters(self, *args: Any, **kwargs: Any) -> None:
+        super().set_parameters(*args, **kwargs)
+        self._bind_tables()
+
+    def _excluded_save_params(self) -> list[str]:
+        excluded = [*super()._excluded_save_params(), "_table"]
+        if not isinstance(self.target_policy, (np.ndarray, list, tuple)):
+            excluded.append("target_policy")
+        return excluded
+
+    # --------------------------------------------------------------------------------- estimates
+    @property
+    def values(self) -> np.ndarray:
+        """V(s) estimates, (n_states,) float64, NaN where no episode has visited the state (a copy)."""
+        values = self._v.copy()
+        values[self._n == 0] = np.nan
+        return values
+
+    @property
+    def visit_counts(self) -> np.ndarray:
+        """Returns averaged into each V(s), (n_states,) int64; a view."""
+        return self.policy.counts
+
+    # ----------------------------------------------------------------------------------- acting
+    def _actions_for(self, obs: Any, states: np.ndarray) -> np.ndarray:
+        """The evaluated policy's actions (env values, action-space start included) for a batch."""
+        if self._table is not None:
+            return self._table[states]
+        target = self.target_policy
+        if target is None:
+            raise ValueError(
+                "this MonteCarloPrediction has no policy to follow: a loaded model gets it back with "
+                "MonteCarloPrediction.load(path, env, target_policy=...)"
+            )
+        if hasattr(target, "predict"):
+            actions, _ = target.predict(obs, deterministic=self.deterministic)
+            return np.asarray(actions, dtype=np.int64).reshape(-1)
+        observation = self.indexer.observation
+        return np.array([target(observation(s)) for s in states.tolist()], dtype=np.int64)
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The evaluated policy's action: shape `()` for one observation, `(n,)` for a batch."""
+        states, vectorized = self.indexer.index(observation)
+        obs = observation if vectorized else [observation]
+        if hasattr(self.target_policy, "predict") and self._table is None:
+            actions, _ = self.target_policy.predict(observation, deterministic=self.deterministic)
+            return np.asarray(actions), None
+        actions = self._actions_for(obs, states)
+        return (actions, None) if vectorized else (actions.reshape(()), None)
+
+    # ---------------------------------------------------------------------------------- learning
+    def _on_learn_start(self) -> None:
+        self._actions_for(self._last_obs, self.indexer.index_batch(self._last_obs))
+        if self.exploring_starts and not self._exploring_starts_warned and env_randomizes_starts(self.env) is False:
+            self._exploring_starts_warned = True
+            warnings.warn(
+                "exploring_starts=True, but this env always starts in the same state, so only the states the "
+                "policy reaches from there get estimates; wrap it in sb3_mc.ExploringStarts (or use the grid "
+                "world's exploring_starts=True)",
+                stacklevel=3,
+            )
+
+    def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
+        return self._actions_for(self._last_obs, states) - self._action_start
+
+    def _train(self, batch: EpisodeBatch) -> None:
+        returns = discounted_returns(batch.rewards, self.gamma)
+        mask = first_visit_mask(batch.states, batch.valid) if self.first_visit else batch.valid
+        accumulate(self._v, self._n, batch.states[mask], returns[mask], self.alpha, self.recency)
+
+    def _record_train_stats(self) -> None:
+        self.logger.record("train/states_visited", int(np.count_nonzero(self._n)))
+        if np.any(self._n):
+            self.logger.record("train/mean_value", float(np.mean(self._v[self._n > 0])))
+
+    def learn(
+        self: SelfMonteCarloPrediction,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = 100,
+        tb_log_name: str = "MonteCarloPrediction",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMonteCarloPrediction:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

@@ -1,0 +1,50 @@
+"""`ValueTablePolicy`: where the state values of Monte Carlo prediction live."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+
+
+class ValueTablePolicy(BasePolicy):
+    """V(s) estimates (n_states, float64) and their visit counts, as buffers in the state_dict.
+
+    It holds values, not a way of acting: `MonteCarloPrediction` acts with the policy it evaluates.
+
+    :param observation_space: Discrete, MultiDiscrete or Tuple of Discrete
+    :param action_space: Discrete
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> None:
+        check_tabular_spaces(observation_space, action_space)
+        if kwargs:
+            raise ValueError(f"ValueTablePolicy takes no policy_kwargs, got {sorted(kwargs)}")
+        super().__init__(observation_space, action_space, normalize_images=False)
+        self.indexer = StateIndexer(observation_space)
+        self.n_states = self.indexer.n_states
+        self.register_buffer("value_table", th.zeros(self.n_states, dtype=th.float64))
+        self.register_buffer("visit_counts", th.zeros(self.n_states, dtype=th.int64))
+
+    @property
+    def values(self) -> np.ndarray:
+        return self.value_table.numpy()
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self.visit_counts.numpy()
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        raise NotImplementedError("a ValueTablePolicy does not act: use MonteCarloPrediction.predict")
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """V of a tensor of state indices."""
+        return self.value_table[obs.to(th.int64).reshape(-1)]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {"observation_space": self.observation_space, "action_space": self.action_space}

@@ -1,0 +1,522 @@
+"""PNG pictures of tabular results: grid-world heatmaps, learning curves, Blackjack policies, value plots.
+
+Needs matplotlib (`pip install 'sb3-mc[plots]'`), imported only when a function is called. Figures are drawn
+with matplotlib's object-oriented API on an Agg canvas, so no window opens, no pyplot state is touched and the
+backend of an interactive session is left alone. Every function writes a PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.layout import MOVES, OBSTACLE, TERMINAL, GridLayout
+from sb3_mc.text import BLACKJACK_DEALER, BLACKJACK_STATES, blackjack_index, grid_layout
+
+__all__ = [
+    "save_blackjack_policy",
+    "save_grid_comparison",
+    "save_grid_heatmap",
+    "save_learning_curves",
+    "save_value_table_plot",
+]
+
+PathLike = str | os.PathLike
+
+_INSTALL_HINT = "sb3_mc.plots needs matplotlib: pip install 'sb3-mc[plots]'"
+_VALUE_CMAP = "RdYlGn"
+_OBSTACLE_RGBA = (0.42, 0.42, 0.42, 1.0)
+_NO_ESTIMATE_RGBA = (1.0, 1.0, 1.0, 1.0)
+_STICK_COLOR = "#4c72b0"
+_HIT_COLOR = "#f2b134"
+_DIFF_COLOR = "#1f4fff"
+_TERMINAL_RGBA = (0.95, 0.95, 0.95, 1.0)
+_WIN_COLOR = "#1b7837"
+_LOSS_COLOR = "#b2182b"
+
+
+# ------------------------------------------------------------------------------------------ plumbing
+def _mpl() -> Any:
+    """The matplotlib module, with a clear hint when it is missing."""
+    try:
+        import matplotlib
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+    except ImportError as error:
+        raise ImportError(_INSTALL_HINT) from error
+    return matplotlib
+
+
+def _figure(width: float, height: float) -> Any:
+    """A Figure on its own Agg canvas (no pyplot, no global backend switch)."""
+    mpl = _mpl()
+    fig = mpl.figure.Figure(figsize=(width, height), layout="constrained")
+    mpl.backends.backend_agg.FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Any, path: PathLike | None, dpi: int = 120) -> Path:
+    if path is None:
+        raise TypeError("a path for the PNG is required")
+    out = Path(os.fspath(path))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png", dpi=dpi)
+    return out
+
+
+def _text_color(rgba: tuple[float, ...]) -> str:
+    """Black or white, whichever reads better on a background colour."""
+    r, g, b = rgba[:3]
+    return "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
+
+
+# ---------------------------------------------------------------------------------------- grid worlds
+def _as_layout(layout: Any) -> GridLayout:
+    found = grid_layout(layout)
+    if found is None:
+        raise ValueError(f"expected a GridLayout or a grid-world env, got {type(layout).__name__}")
+    return found
+
+
+def _grid_array(layout: GridLayout, array: Any, what: str, dtype: Any = np.float64) -> np.ndarray:
+    """A per-state array of shape (n_states,), also accepted as (rows, cols)."""
+    arr = np.asarray(array, dtype=dtype)
+    n = layout.n_states
+    if arr.shape == (layout.rows, layout.cols):
+        arr = arr.reshape(n)
+    if arr.shape != (n,):
+        raise ValueError(
+            f"{what} must have shape ({n},) or ({layout.rows}, {layout.cols}) for the "
+            f"{layout.rows}x{layout.cols} grid, got {arr.shape}"
+        )
+    return arr
+
+
+def _grid_policy(layout: GridLayout, policy: Any, what: str) -> np.ndarray | None:
+    if policy is None:
+        return None
+    raw = _grid_array(layout, policy, what, dtype=np.float64)
+    if not np.all(np.isfinite(raw)) or not np.all(raw == np.round(raw)) or raw.min() < 0 or raw.max() > 3:
+        raise ValueError(f"{what} must hold actions 0 (UP), 1 (RIGHT), 2 (DOWN) or 3 (LEFT)")
+    return raw.astype(np.int64)
+
+
+def _grid_norm(layout: GridLayout, *value_arrays: np.ndarray) -> Any:
+    """A colour scale over the finite values of the free cells (terminals and obstacles are drawn apart)."""
+    mpl = _mpl()
+    free = layout.kind == 0
+    finite = np.concatenate([v[free][np.isfinite(v[free])] for v in value_arrays])
+    if finite.size == 0:
+        low, high = 0.0, 1.0
+    else:
+        low, high = float(finite.min()), float(finite.max())
+        if high - low < 1e-12:
+            low, high = low - 0.5, high + 0.5
+    return mpl.colors.Normalize(vmin=low, vmax=high)
+
+
+def _draw_grid(
+    ax: Any,
+    layout: GridLayout,
+    values: np.ndarray,
+    policy: np.ndarray | None,
+    unknown: np.ndarray | None,
+    norm: Any,
+    title: str | None,
+    reference: np.ndarray | None = None,
+) -> int:
+    """Draw one grid heatmap on `ax`; returns how many drawn arrows differ from `reference`."""
+    mpl = _mpl()
+    cmap = mpl.colormaps[_VALUE_CMAP]
+    rows, cols = layout.rows, layout.cols
+    font = float(np.clip(40.0 / max(rows, cols, 1), 4.0, 12.0))
+    image = np.ones((rows, cols, 4))
+    differ = 0
+    any_nan = False
+    for s in range(layout.n_states):
+        r, c = layout.cell(s)
+        kind = layout.kind[s]
+        if kind == OBSTACLE:
+            image[r, c] = _OBSTACLE_RGBA
+        elif kind == TERMINAL:
+            image[r, c] = _TERMINAL_RGBA
+        elif np.isnan(values[s]):
+            image[r, c] = _NO_ESTIMATE_RGBA
+        else:
+            image[r, c] = cmap(norm(values[s]))
+    ax.imshow(image, interpolation="nearest")
+
+    for s in range(layout.n_states):
+        r, c = layout.cell(s)
+        kind = layout.kind[s]
+        ink = _text_color(tuple(image[r, c]))
+        if kind == OBSTACLE:
+            continue
+        if kind == TERMINAL:
+            reward = layout.reward_of[s]
+            color = _WIN_COLOR if reward > 0 else _LOSS_COLOR if reward < 0 else "0.3"
+            ax.add_patch(mpl.patches.Rectangle((c - 0.42, r - 0.42), 0.84, 0.84, fill=False, edgecolor=color, lw=2.5))
+            ax.text(c, r, f"{reward:+g}", ha="center", va="center", fontsize=font * 1.3, weight="bold", color=color)
+            continue
+        if np.isnan(values[s]):
+            any_nan = True
+            ax.add_patch(
+                mpl.patches.Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, hatch="///", edgecolor="0.7", linewidth=0)
+            )
+            ax.text(c, r, "no\nestimate", ha="center", va="center", fontsize=font * 0.7, color="0.35")
+            continue
+        has_arrow = policy is not None and not (unknown is not None and unknown[s])
+        ax.text(
+            c, r - (0.22 if has_arrow else 0.0), f"{values[s]:.3f}", ha="center", va="center", fontsize=font, color=ink
+        )
+        if has_arrow:
+            dr, dc = MOVES[int(policy[s])]
+            wrong = reference is not None and int(policy[s]) != int(reference[s])
+            differ += int(wrong)
+            half = 0.2
+            ax.annotate(
+                "",
+                xy=(c + dc * half, r + 0.18 + dr * half),
+                xytext=(c - dc * half, r + 0.18 - dr * half),
+                arrowprops={
+                    "arrowstyle": "-|>",
+                    "color": _DIFF_COLOR if wrong else ink,
+                    "lw": 1.6 if wrong else 1.2,
+                    "mutation_scale": font * 1.3,
+                    "shrinkA": 0,
+                    "shrinkB": 0,
+                },
+            )
+
+    ax.set_xticks(np.arange(cols))
+    ax.set_yticks(np.arange(rows))
+    ax.set_xticks(np.arange(-0.5, cols), minor=True)
+    ax.set_yticks(np.arange(-0.5, rows), minor=True)
+    ax.grid(which="minor", color="black", linewidth=1.0)
+    ax.tick_params(which="minor", length=0)
+    ax.tick_params(labelsize=max(font * 0.7, 5))
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    if title:
+        ax.set_title(title, fontsize=max(font, 9))
+    notes = []
+    if any_nan:
+        notes.append("hatched: no estimate")
+    if reference is not None and policy is not None and differ:
+        notes.append(f"blue arrows: not the optimal action ({differ})")
+    if notes:
+        ax.set_xlabel("; ".join(notes), fontsize=max(font * 0.75, 6))
+    return differ
+
+
+def _grid_size(layout: GridLayout) -> tuple[float, float]:
+    cell = min(1.4, 9.0 / max(layout.rows, layout.cols))
+    return layout.cols * cell, layout.rows * cell
+
+
+def save_grid_heatmap(
+    layout: GridLayout | Any,
+    values: np.ndarray,
+    policy: np.ndarray | None = None,
+    path: PathLike | None = None,
+    title: str | None = None,
+    unknown: np.ndarray | None = None,
+) -> Path:
+    """Heatmap of V on the grid, the value in each cell and an arrow for the greedy action; returns the path.
+
+    Obstacles are grey, terminals are labelled with their reward, cells whose value is NaN are hatched
+    ("no estimate") and get no arrow, nor do cells where `unknown` is set. `layout` may be a grid-world env.
+    `values` and `policy` are per state (n_states,) or (rows, cols).
+    """
+    layout = _as_layout(layout)
+    values = _grid_array(layout, values, "values")
+    policy = _grid_policy(layout, policy, "policy")
+    unknown = None if unknown is None else _grid_array(layout, unknown, "unknown", dtype=bool)
+    width, height = _grid_size(layout)
+    fig = _figure(width + 1.6, height + 1.0)
+    ax = fig.add_subplot()
+    norm = _grid_norm(layout, values)
+    _draw_grid(ax, layout, values, policy, unknown, norm, title)
+    fig.colorbar(_mpl().cm.ScalarMappable(norm=norm, cmap=_VALUE_CMAP), ax=ax, label="V(s)", shrink=0.9)
+    return _save(fig, path)
+
+
+def save_grid_comparison(
+    layout: GridLayout | Any,
+    learned_values: np.ndarray,
+    learned_policy: np.ndarray | None,
+    optimal_values: np.ndarray,
+    optimal_policy: np.ndarray | None,
+    path: PathLike,
+    title: str | None = None,
+) -> Path:
+    """Learned (left) and optimal (right) heatmaps on one colour scale; returns the path.
+
+    Learned arrows that differ from the optimal action are drawn in blue. NaN learned values are hatched.
+    """
+    layout = _as_layout(layout)
+    learned_values = _grid_array(layout, learned_values, "learned_values")
+    optimal_values = _grid_array(layout, optimal_values, "optimal_values")
+    learned_policy = _grid_policy(layout, learned_policy, "learned_policy")
+    optimal_policy = _grid_policy(layout, optimal_policy, "optimal_policy")
+    width, height = _grid_size(layout)
+    fig = _figure(2 * width + 2.0, height + 1.3)
+    left, right = fig.subplots(1, 2)
+    norm = _grid_norm(layout, learned_values, optimal_values)
+    differ = _draw_grid(left, layout, learned_values, learned_policy, None, norm, "learned", reference=optimal_policy)
+    _draw_grid(right, layout, optimal_values, optimal_policy, None, norm, "optimal (dynamic programming)")
+    fig.colorbar(_mpl().cm.ScalarMappable(norm=norm, cmap=_VALUE_CMAP), ax=[left, right], label="V(s)", shrink=0.9)
+    if learned_policy is not None and optimal_policy is not None:
+        drawn = int(np.isfinite(learned_values[layout.start_states]).sum())
+        summary = f"{drawn - differ} of {drawn} estimated free cells take the optimal action"
+        fig.suptitle(f"{title}\n{summary}" if title else summary)
+    elif title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------- learning curves
+_RETURN_COLUMNS = (("rollout/ep_rew_mean", "mean episode return"), ("eval/mean_reward", "evaluation return"))
+_LENGTH_COLUMNS = (("rollout/ep_len_mean", "mean episode length"), ("eval/mean_ep_length", "evaluation length"))
+_X_COLUMNS = (("time/total_timesteps", "timesteps"), ("time/episodes", "episodes"))
+
+
+def _float(text: str | None) -> float:
+    try:
+        return float(text) if text not in (None, "") else np.nan
+    except ValueError:
+        return np.nan
+
+
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """Columns of a CSV as float arrays, and the JSON header of a Monitor file (None otherwise)."""
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as error:
+        raise ValueError(f"cannot read {path}: {error}") from None
+    header = None
+    if lines and lines[0].startswith("#"):
+        try:
+            header = json.loads(lines[0][1:])
+        except json.JSONDecodeError:
+            header = {}
+        lines = lines[1:]
+    reader = csv.DictReader(lines)
+    names = [name for name in (reader.fieldnames or []) if name]
+    data: dict[str, list[float]] = {name: [] for name in names}
+    for row in reader:
+        for name in names:
+            data[name].append(_float(row.get(name)))
+    return {name: np.array(col, dtype=np.float64) for name, col in data.items()}, header
+
+
+def _find_logs(source: Path) -> list[Path]:
+    if source.is_file():
+        return [source]
+    if source.is_dir():
+        progress = source / "progress.csv"
+        if progress.is_file():
+            return [progress]
+        monitors = sorted(source.glob("*monitor.csv"))
+        if monitors:
+            return monitors
+        raise ValueError(f"{source} holds neither a progress.csv nor a *monitor.csv file")
+    raise ValueError(f"no such file or folder: {source} (expected an SB3 progress.csv, a monitor.csv or their folder)")
+
+
+def _rolling_mean(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over the last `window` points (fewer at the start)."""
+    total = np.concatenate([[0.0], np.cumsum(y)])
+    idx = np.arange(y.size)
+    low = np.maximum(0, idx - window + 1)
+    return (total[idx + 1] - total[low]) / (idx + 1 - low)
+
+
+def _monitor_series(files: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+    """Episode returns and lengths of one or more Monitor files, in wall-clock order."""
+    rewards, lengths, times = [], [], []
+    for file in files:
+        data, header = _read_csv(file)
+        if "r" not in data or "l" not in data:
+            raise ValueError(f"{file} is not a Monitor file: it has no 'r' and 'l' columns (found {sorted(data)})")
+        start = float((header or {}).get("t_start", 0.0) or 0.0)
+        rewards.append(data["r"])
+        lengths.append(data["l"])
+        times.append(start + data["t"] if "t" in data else np.arange(data["r"].size, dtype=np.float64))
+    order = np.argsort(np.concatenate(times), kind="stable")
+    return np.concatenate(rewards)[order], np.concatenate(lengths)[order]
+
+
+def save_learning_curves(source: PathLike, path: PathLike, title: str | None = None) -> Path:
+    """Episode return (and length, on a second panel) over training; returns the path of the PNG.
+
+    `source` is an SB3 `progress.csv` (from `logger.configure(folder, ["csv"])`: `rollout/ep_rew_mean`,
+    `rollout/ep_len_mean`, `eval/...` against `time/total_timesteps`), a Monitor CSV (`r`, `l`, `t`,
+    per episode, drawn with a rolling mean), or a folder holding either. ValueError when nothing fits.
+    """
+    source = Path(os.fspath(source))
+    files = _find_logs(source)
+    data, header = _read_csv(files[0])
+    monitor = header is not None or ("r" in data and "l" in data and not any(k.startswith("rollout/") for k in data))
+    panels: list[tuple[str, list[tuple[np.ndarray, np.ndarray, str, bool]]]] = []
+    if monitor:
+        rewards, lengths = _monitor_series(files)
+        if rewards.size == 0:
+            raise ValueError(f"{files[0]} has no finished episodes yet")
+        x = np.arange(1, rewards.size + 1, dtype=np.float64)
+        window = int(min(100, max(1, rewards.size // 10)))
+        xlabel = "episode"
+        for y, name in ((rewards, "episode return"), (lengths, "episode length")):
+            series = [(x, y, name, True)]
+            if window > 1:
+                series.append((x, _rolling_mean(y, window), f"mean of last {window}", False))
+            panels.append((name, series))
+    else:
+        x_name, xlabel = next(((k, label) for k, label in _X_COLUMNS if k in data), (None, "log dump"))
+        rows = len(next(iter(data.values()))) if data else 0
+        x = data[x_name] if x_name else np.arange(1, rows + 1, dtype=np.float64)
+        for name, columns in (("episode return", _RETURN_COLUMNS), ("episode length", _LENGTH_COLUMNS)):
+            series = []
+            for key, label in columns:
+                if key in data:
+                    keep = np.isfinite(data[key]) & np.isfinite(x)
+                    if keep.any():
+                        series.append((x[keep], data[key][keep], label, False))
+            if series:
+                panels.append((name, series))
+        if not panels:
+            known = [k for k, _ in _RETURN_COLUMNS + _LENGTH_COLUMNS]
+            found = sorted(data) if data else "no columns"
+            raise ValueError(
+                f"{files[0]} has no learning-curve data: expected SB3 progress columns {known} (with values) or "
+                f"Monitor columns r, l, t; found {found}"
+            )
+
+    fig = _figure(7.0, 2.6 * len(panels) + 0.6)
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (name, series) in zip(axes, panels, strict=True):
+        for xs, ys, label, raw in series:
+            if raw:
+                ax.plot(xs, ys, color="0.65", linewidth=0.6, alpha=0.8, label=label)
+            else:
+                ax.plot(xs, ys, linewidth=1.6, marker="." if xs.size < 60 else None, label=label)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel(xlabel)
+    fig.suptitle(title or f"learning curves ({files[0].name})")
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------------------ Blackjack
+def _blackjack_grids(array: np.ndarray) -> dict[int, np.ndarray]:
+    """(10, 10) grids per usable ace: row i is player sum 12 + i, column j is dealer card j + 1."""
+    grids = {}
+    for ace in (1, 0):
+        grid = np.empty((10, 10), dtype=array.dtype)
+        for i, total in enumerate(range(12, 22)):
+            for j, dealer in enumerate(BLACKJACK_DEALER):
+                grid[i, j] = array[blackjack_index(total, dealer, ace)]
+        grids[ace] = grid
+    return grids
+
+
+def _blackjack_axes(ax: Any, title: str) -> None:
+    ax.set_xticks(range(1, 11), ["A", *map(str, range(2, 11))])
+    ax.set_yticks(range(12, 22))
+    ax.set_xlabel("dealer showing")
+    ax.set_ylabel("player sum")
+    ax.set_title(title)
+
+
+def save_blackjack_policy(
+    policy: np.ndarray, path: PathLike, values: np.ndarray | None = None, title: str | None = None
+) -> Path:
+    """Sutton & Barto Figure 5.2 for Blackjack-v1 (704 states): stick/hit by player sum and dealer card.
+
+    Panels "usable ace" and "no usable ace"; with `values` (704,) two more panels show V as heatmaps
+    (NaN: no estimate, left white). Returns the path of the PNG.
+    """
+    mpl = _mpl()
+    policy = np.asarray(policy)
+    if policy.shape != (BLACKJACK_STATES,):
+        raise ValueError(f"a Blackjack-v1 policy must have shape ({BLACKJACK_STATES},), got {policy.shape}")
+    if values is not None:
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != (BLACKJACK_STATES,):
+            raise ValueError(f"Blackjack-v1 values must have shape ({BLACKJACK_STATES},), got {values.shape}")
+    actions = _blackjack_grids(policy)
+    for grid in actions.values():
+        if not np.isin(grid, (0, 1)).all():
+            raise ValueError("Blackjack actions are 0 (stick) and 1 (hit); the policy holds other values")
+    extent = (0.5, 10.5, 11.5, 21.5)
+    n_rows = 1 if values is None else 2
+    fig = _figure(9.0, 4.2 * n_rows + 0.5)
+    axes = fig.subplots(n_rows, 2, squeeze=False)
+    cmap = mpl.colors.ListedColormap([_STICK_COLOR, _HIT_COLOR])
+    for ax, ace in zip(axes[0], (1, 0), strict=True):
+        grid = actions[ace].astype(np.float64)
+        ax.imshow(grid, origin="lower", extent=extent, cmap=cmap, vmin=0, vmax=1, interpolation="nearest")
+        for i in range(10):
+            for j in range(10):
+                ax.text(j + 1, i + 12, "S" if grid[i, j] == 0 else "H", ha="center", va="center", fontsize=7)
+        _blackjack_axes(ax, "usable ace" if ace else "no usable ace")
+    handles = [
+        mpl.patches.Patch(color=_STICK_COLOR, label="stick (0)"),
+        mpl.patches.Patch(color=_HIT_COLOR, label="hit (1)"),
+    ]
+    axes[0, 1].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9)
+    if values is not None:
+        grids = _blackjack_grids(values)
+        finite = values[np.isfinite(values)]
+        bound = float(np.max(np.abs(finite))) if finite.size else 1.0
+        norm = mpl.colors.Normalize(vmin=-max(bound, 1e-9), vmax=max(bound, 1e-9))
+        value_cmap = mpl.colormaps[_VALUE_CMAP].with_extremes(bad="white")
+        for ax, ace in zip(axes[1], (1, 0), strict=True):
+            grid = grids[ace]
+            ax.imshow(np.ma.masked_invalid(grid), origin="lower", extent=extent, cmap=value_cmap, norm=norm)
+            for i in range(10):
+                for j in range(10):
+                    v = grid[i, j]
+                    label = "-" if np.isnan(v) else f"{v:.2f}"
+                    color = "0.4" if np.isnan(v) else _text_color(value_cmap(norm(v)))
+                    ax.text(j + 1, i + 12, label, ha="center", va="center", fontsize=5.5, color=color)
+            _blackjack_axes(ax, f"V, {'usable ace' if ace else 'no usable ace'}")
+        fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=value_cmap), ax=axes[1].tolist(), label="V(s)")
+    fig.suptitle(title or "Blackjack policy")
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------- other tabular envs
+def save_value_table_plot(values: np.ndarray, path: PathLike, title: str | None = None) -> Path:
+    """V per state index for any tabular env: bars (up to 64 states) or a line; NaN states are skipped."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim != 1 or values.size == 0:
+        hint = " (for a Q table pass e.g. q.max(axis=1))" if values.ndim == 2 else ""
+        raise ValueError(f"values must be a non-empty 1-D array (n_states,), got shape {values.shape}{hint}")
+    n = values.size
+    x = np.arange(n)
+    finite = np.isfinite(values)
+    fig = _figure(min(max(6.0, n * 0.12), 14.0), 3.8)
+    ax = fig.add_subplot()
+    if not finite.any():
+        ax.text(0.5, 0.5, "no estimates", transform=ax.transAxes, ha="center", va="center", color="0.4")
+    elif n <= 64:
+        colors = np.where(values[finite] >= 0, "#4c9f70", "#c0504d")
+        ax.bar(x[finite], values[finite], color=colors, width=0.8)
+    else:
+        ax.plot(x, np.where(finite, values, np.nan), marker=".", markersize=3, linewidth=0.8)
+    ax.axhline(0.0, color="0.3", linewidth=0.8)
+    ax.set_xlim(-0.5 - 0.01 * n, n - 0.5 + 0.01 * n)
+    ax.set_xlabel("state index")
+    ax.set_ylabel("V(s)")
+    ax.grid(alpha=0.3, axis="y")
+    missing = int(n - finite.sum())
+    subtitle = f"{missing} of {n} states without an estimate (not drawn)" if missing else f"{n} states"
+    ax.set_title(f"{title}\n{subtitle}" if title else subtitle, fontsize=10)
+    return _save(fig, path)
