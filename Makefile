@@ -17,7 +17,9 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) examples/demo_world.py --no-train
-	$(VENV)/bin/sb3-mc train --env GridWorld4x3-v0 --n-envs 64 --timesteps 2000000 --seed 0 --save runs/mc_4x3
+	$(VENV)/bin/sb3-mc train --env GridWorld4x3-v0 --n-envs 64 --timesteps 2000000 --seed 0 --save runs/mc_4x3 \
+		--log-dir runs/mc_4x3_log
+	$(VENV)/bin/sb3-mc show runs/mc_4x3 --png runs/mc_4x3.png
 	$(VENV)/bin/sb3-mc evaluate runs/mc_4x3 --episodes 1000
 
 lint: $(STAMP)

@@ -139,21 +139,33 @@ def random_stepping(vec_env, steps: int, rng: np.random.Generator) -> float:
 
 def dummy_ratio(env_id: str, n_envs: int, steps: int, repeats: int, **kwargs) -> None:
     rng = np.random.default_rng(0)
-    ratios, learn_rates, random_rates = [], [], []
+    ratios, learn_rates, random_rates, env_shares = [], [], [], []
     for seed in range(repeats):
         vec_env = make_vec_env(lambda: make_with_exploring_starts(env_id, **kwargs), n_envs=n_envs, seed=seed)
         random_rate = random_stepping(vec_env, steps, rng)
         model = MonteCarloControl("TabularPolicy", vec_env, seed=seed, gamma=GAMMA)
+        env_seconds = [0.0]
+        step_wait = vec_env.step_wait
+
+        def timed_step_wait(step_wait=step_wait, env_seconds=env_seconds):
+            start = time.perf_counter()
+            result = step_wait()
+            env_seconds[0] += time.perf_counter() - start
+            return result
+
+        vec_env.step_wait = timed_step_wait
         start = time.perf_counter()
         model.learn(steps * n_envs)
-        learn_rate = model.num_timesteps / (time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        learn_rate = model.num_timesteps / elapsed
         ratios.append(learn_rate / random_rate)
         learn_rates.append(learn_rate)
         random_rates.append(random_rate)
+        env_shares.append(env_seconds[0] / elapsed)
     print(
-        f" {env_id:<18} n_envs={n_envs:<3} random {statistics.median(random_rates):9.0f} steps/s, "
-        f"learn {statistics.median(learn_rates):9.0f} steps/s: learn/random median {statistics.median(ratios):.2f} "
-        f"({', '.join(f'{r:.2f}' for r in ratios)})"
+        f" {env_id:<16} n_envs={n_envs:<2} random {statistics.median(random_rates):7.0f} steps/s, learn "
+        f"{statistics.median(learn_rates):7.0f} steps/s: learn/random median {statistics.median(ratios):.2f} "
+        f"({', '.join(f'{r:.2f}' for r in ratios)}); env.step's share of learn time {statistics.median(env_shares):.2f}"
     )
 
 

@@ -162,13 +162,25 @@ def cmd_train(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise CliError(str(error)) from None
     model.env_id, model.env_kwargs = args.env, env_kwargs
+    if args.log_dir:
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(args.log_dir, ["csv", "stdout"] if args.verbose else ["csv"]))
     print(f"training {type(model).__name__} on {args.env} ({args.n_envs} envs) for {args.timesteps:,} steps")
-    model.learn(args.timesteps, progress_bar=not args.no_progress)
+    model.learn(args.timesteps, progress_bar=not args.no_progress, log_interval=args.log_interval)
     print(f"{model.num_timesteps:,} steps, {model._episode_num:,} episodes\n")
     print(describe(model, args.env, env_kwargs))
     if args.save:
         model.save(args.save)
         print(f"\nsaved to {Path(args.save).with_suffix('.zip') if not args.save.endswith('.zip') else args.save}")
+    if args.log_dir:
+        model.dump_logs()
+        from sb3_mc import plots
+
+        curves = plots.save_learning_curves(
+            Path(args.log_dir) / "progress.csv", Path(args.log_dir) / "learning_curves.png"
+        )
+        print(f"training log in {Path(args.log_dir) / 'progress.csv'}, learning curves in {curves}")
     return 0
 
 
@@ -330,6 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs")
     train.add_argument("--save", default=None, help="where to save the model (.zip)")
     train.add_argument("--tensorboard", default=None, help="tensorboard log folder")
+    train.add_argument("--log-dir", default=None, help="write progress.csv and learning_curves.png there")
+    train.add_argument("--log-interval", type=_positive_int, default=1000, help="episodes between log rows")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--verbose", type=int, default=0)
     train.set_defaults(func=cmd_train)

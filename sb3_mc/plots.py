@@ -134,7 +134,7 @@ def _draw_grid(
     mpl = _mpl()
     cmap = mpl.colormaps[_VALUE_CMAP]
     rows, cols = layout.rows, layout.cols
-    font = float(np.clip(40.0 / max(rows, cols, 1), 4.0, 12.0))
+    font = float(np.clip(_cell_inches(layout) * 9.0, 4.0, 12.0))
     image = np.ones((rows, cols, 4))
     differ = 0
     any_nan = False
@@ -214,8 +214,12 @@ def _draw_grid(
     return differ
 
 
+def _cell_inches(layout: GridLayout) -> float:
+    return min(1.4, 9.0 / max(layout.rows, layout.cols))
+
+
 def _grid_size(layout: GridLayout) -> tuple[float, float]:
-    cell = min(1.4, 9.0 / max(layout.rows, layout.cols))
+    cell = _cell_inches(layout)
     return layout.cols * cell, layout.rows * cell
 
 
@@ -326,6 +330,9 @@ def _find_logs(source: Path) -> list[Path]:
         if monitors:
             return monitors
         raise ValueError(f"{source} holds neither a progress.csv nor a *monitor.csv file")
+    monitor = source.with_name(f"{source.name}.monitor.csv")  # the `filename` given to Monitor(env, filename)
+    if monitor.is_file():
+        return [monitor]
     raise ValueError(f"no such file or folder: {source} (expected an SB3 progress.csv, a monitor.csv or their folder)")
 
 

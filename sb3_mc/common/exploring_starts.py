@@ -68,13 +68,20 @@ class ExploringStarts(gym.Wrapper):
             )
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        start = (options or {}).get("start")
+        if start is not None and self.kind == "toy_text":
+            valid = isinstance(start, (int, np.integer)) and not isinstance(start, (bool, np.bool_))
+            if not valid or int(start) not in set(self.start_states.tolist()):
+                raise ValueError(
+                    f"start state {start!r} is not a non-terminal state reachable from the env's starts; "
+                    f"allowed: {self.start_states.tolist()}"
+                )
+            options = {k: v for k, v in options.items() if k != "start"} or None
         obs, info = self.env.reset(seed=seed, options=options)
-        if options and options.get("start") is not None:
-            return obs, info
         base = self.env.unwrapped
         rng = base.np_random
         if self.kind == "toy_text":
-            state = int(rng.choice(self.start_states))
+            state = int(start) if start is not None else int(rng.choice(self.start_states))
             base.s = state
             if hasattr(base, "lastaction"):
                 base.lastaction = None

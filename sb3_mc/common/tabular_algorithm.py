@@ -41,6 +41,46 @@ def check_unit_interval(name: str, value: float, low_open: bool, allow_zero: boo
     return value
 
 
+def _positive_or_none(name: str, value: Any) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+        raise ValueError(f"{name} must be a positive integer or None, got {value!r}")
+
+
+def check_common_hyperparameters(
+    gamma: float, first_visit: Any, max_episode_steps: Any, episodes_per_update: Any
+) -> None:
+    """Validate the hyperparameters every tabular Monte Carlo algorithm takes; ValueError names the bad one."""
+    check_unit_interval("gamma", gamma, low_open=True)
+    if not isinstance(first_visit, (bool, np.bool_)):
+        raise ValueError(f"first_visit must be True (first-visit MC) or False (every-visit), got {first_visit!r}")
+    _positive_or_none("max_episode_steps", max_episode_steps)
+    _positive_or_none("episodes_per_update", episodes_per_update)
+
+
+def check_averaging(alpha: Any, recency: Any) -> tuple[float | None, int]:
+    """Validate alpha (None or in (0, 1]) and recency (integer 0..20); return them normalised."""
+    alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
+    if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
+        raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
+    return alpha, int(recency)
+
+
+def check_flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def check_non_negative(name: str, value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}") from None
+    if not (number >= 0.0 and np.isfinite(number)):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return number
+
+
 def _check_env_spaces(env: Any) -> None:
     if env is None or isinstance(env, str):
         return
@@ -89,23 +129,19 @@ class TabularMonteCarlo(BaseAlgorithm):
         device: str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        self.gamma = check_unit_interval("gamma", gamma, low_open=True)
-        if not isinstance(first_visit, (bool, np.bool_)):
-            raise ValueError(f"first_visit must be True (first-visit MC) or False (every-visit), got {first_visit!r}")
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, (int, np.integer))
-            or max_episode_steps < 1
-        ):
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
+        self.gamma = float(gamma)
         if str(device) not in ("cpu", "auto"):
             warnings.warn(f"tabular tables live on the CPU; device={device!r} is ignored", stacklevel=2)
-        if episodes_per_update is not None and (
-            isinstance(episodes_per_update, bool)
-            or not isinstance(episodes_per_update, (int, np.integer))
-            or episodes_per_update < 1
-        ):
-            raise ValueError(f"episodes_per_update must be a positive integer or None, got {episodes_per_update!r}")
+        if env is None and _init_setup_model:
+            raise ValueError(
+                "env=None is only for loading (with _init_setup_model=False, as load() does): pass an env, an env "
+                "id or a VecEnv"
+            )
+        if isinstance(env, str):
+            import gymnasium as gym
+
+            env = gym.make(env)
         _check_env_spaces(env)
         self.episodes_per_update = None if episodes_per_update is None else int(episodes_per_update)
         self.first_visit = bool(first_visit)
@@ -143,6 +179,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._log = None
         self._at_start = None
         self._truncation_key = "TimeLimit.truncated"
+        self.set_random_seed(self.seed)
 
     def set_random_seed(self, seed: int | None = None) -> None:
         super().set_random_seed(seed)
@@ -170,9 +207,7 @@ class TabularMonteCarlo(BaseAlgorithm):
     def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
         """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
         if isinstance(env, str):
-            import gymnasium as gym
-
-            env = gym.make(env)
+            env = cls._env_for_load(path, env)
         try:
             model = super().load(path, env=env, device="cpu", **kwargs)
         except FileNotFoundError:
@@ -181,13 +216,37 @@ class TabularMonteCarlo(BaseAlgorithm):
             if "spaces do not match" in str(error):
                 raise ValueError(f"cannot load {path} into this env: {error}") from error
             raise ValueError(f"{path} is not a saved {cls.__name__} model: {error}") from error
-        except (zipfile.BadZipFile, KeyError, RuntimeError, EOFError, TypeError, AttributeError) as error:
+        except (
+            zipfile.BadZipFile,
+            KeyError,
+            RuntimeError,
+            EOFError,
+            TypeError,
+            AttributeError,
+            AssertionError,
+        ) as error:
             raise ValueError(
                 f"{path} is not a readable {cls.__name__} model ({type(error).__name__}: {error})"
             ) from error
         if not isinstance(model, cls):
             raise ValueError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}")
         return model
+
+    @classmethod
+    def _env_for_load(cls, path: Any, env_id: str) -> Any:
+        """Make the env of an id for `load`, with random starts if the saved model used exploring starts."""
+        import gymnasium as gym
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        from sb3_mc.common.exploring_starts import make_with_exploring_starts
+
+        try:
+            data, _, _ = load_from_zip_file(path, load_data=True)
+        except Exception:  # an unreadable file is reported by load() itself
+            data = None
+        if data and data.get("exploring_starts"):
+            return make_with_exploring_starts(env_id)
+        return gym.make(env_id)
 
     # ------------------------------------------------------------------------------------ learning
     def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
@@ -204,7 +263,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         total_timesteps: int,
         callback: MaybeCallback = None,
         log_interval: int | None = 100,
-        tb_log_name: str = "MonteCarlo",
+        tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfTabular:
@@ -213,7 +272,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         :param total_timesteps: env steps to take (summed over the envs)
         :param callback: SB3 callback(s), called once per vectorized step; returning False stops training
         :param log_interval: dump the logs every this many finished episodes (None: never)
-        :param tb_log_name: tensorboard run name (runs are numbered `<tb_log_name>_<n>`)
+        :param tb_log_name: tensorboard run name, by default the class name (runs are numbered `<tb_log_name>_<n>`)
         :param reset_num_timesteps: False continues the counters and the running episodes
         :param progress_bar: show a progress bar (needs tqdm and rich)
         """
@@ -227,6 +286,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             raise ValueError(f"total_timesteps must be a non-negative integer, got {total_timesteps!r}")
         if log_interval is not None and (not isinstance(log_interval, (int, np.integer)) or log_interval < 1):
             raise ValueError(f"log_interval must be a positive integer or None, got {log_interval!r}")
+        tb_log_name = tb_log_name or type(self).__name__
         env_was_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = self._setup_learn(
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
@@ -257,14 +317,13 @@ class TabularMonteCarlo(BaseAlgorithm):
             new_obs, rewards, dones, infos = env.step(env_actions)
             self.num_timesteps += n_envs
             log.append(states, actions, rewards)
-            finished = np.flatnonzero(dones)
-            if finished.size:
-                self._finish(finished, infos)
+            if dones.any():
+                self._finish(dones.nonzero()[0], infos)
             if limit is not None and log.t - log._oldest >= limit:
                 log._oldest = log._true_oldest()
                 if log.longest() >= limit:
                     self._cut_long_episodes(limit)
-            self._at_start = np.asarray(dones, dtype=bool)
+            self._at_start = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
             self._last_obs = new_obs
             self._last_episode_starts = self._at_start
             self._current_progress_remaining = 1.0 - self.num_timesteps / total_timesteps if total_timesteps else 0.0

@@ -4,20 +4,26 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate, effective_samples
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.exploring_starts import make_with_exploring_starts
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
-from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, check_unit_interval, env_randomizes_starts
+from sb3_mc.common.tabular_algorithm import (
+    TabularMonteCarlo,
+    check_averaging,
+    check_common_hyperparameters,
+    check_flag,
+    check_non_negative,
+    check_unit_interval,
+    env_randomizes_starts,
+)
 from sb3_mc.mc_control.policies import TabularPolicy
-
-SelfMonteCarloControl = TypeVar("SelfMonteCarloControl", bound="MonteCarloControl")
 
 
 def _check_epsilon(epsilon: float | Callable[[float], float]) -> float | Callable[[float], float]:
@@ -106,27 +112,13 @@ class MonteCarloControl(TabularMonteCarlo):
         device: str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        self.alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
-        if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
-            raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
-        self.recency = int(recency)
+        self.alpha, self.recency = check_averaging(alpha, recency)
         self.epsilon = _check_epsilon(epsilon)
-        try:
-            self.switch_margin = float(switch_margin)
-        except (TypeError, ValueError):
-            raise ValueError(f"switch_margin must be a number >= 0, got {switch_margin!r}") from None
-        if not (self.switch_margin >= 0.0 and np.isfinite(self.switch_margin)):
-            raise ValueError(f"switch_margin must be a finite number >= 0, got {switch_margin!r}")
-        try:
-            self.switch_confidence = float(switch_confidence)
-        except (TypeError, ValueError):
-            raise ValueError(f"switch_confidence must be a number >= 0, got {switch_confidence!r}") from None
-        if not (self.switch_confidence >= 0.0 and np.isfinite(self.switch_confidence)):
-            raise ValueError(f"switch_confidence must be a finite number >= 0, got {switch_confidence!r}")
-        if not isinstance(exploring_starts, (bool, np.bool_)):
-            raise ValueError(f"exploring_starts must be True or False, got {exploring_starts!r}")
-        self.exploring_starts = bool(exploring_starts)
+        self.switch_margin = check_non_negative("switch_margin", switch_margin)
+        self.switch_confidence = check_non_negative("switch_confidence", switch_confidence)
+        self.exploring_starts = check_flag("exploring_starts", exploring_starts)
         self.exploration_rate = self.epsilon(1.0) if callable(self.epsilon) else self.epsilon
+        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
         if isinstance(env, str) and self.exploring_starts:
             env = make_with_exploring_starts(env)
         super().__init__(
@@ -143,6 +135,7 @@ class MonteCarloControl(TabularMonteCarlo):
             verbose=verbose,
             seed=seed,
             device=device,
+            _init_setup_model=_init_setup_model,
         )
         self._exploring_starts_warned = False
         if _init_setup_model:
@@ -256,21 +249,3 @@ class MonteCarloControl(TabularMonteCarlo):
         self.logger.record("train/policy_changes", self._last_update_changes)
         if callable(self.epsilon) or self.exploration_rate > 0:
             self.logger.record("train/exploration_rate", float(self.exploration_rate))
-
-    def learn(
-        self: SelfMonteCarloControl,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int | None = 100,
-        tb_log_name: str = "MonteCarloControl",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfMonteCarloControl:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )

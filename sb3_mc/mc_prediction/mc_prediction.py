@@ -4,21 +4,26 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.exploring_starts import make_with_exploring_starts
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
-from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, check_unit_interval, env_randomizes_starts
+from sb3_mc.common.tabular_algorithm import (
+    TabularMonteCarlo,
+    check_averaging,
+    check_common_hyperparameters,
+    check_flag,
+    env_randomizes_starts,
+)
 from sb3_mc.common.tabular_spaces import StateIndexer
 from sb3_mc.mc_prediction.policies import ValueTablePolicy
 
-SelfMonteCarloPrediction = TypeVar("SelfMonteCarloPrediction", bound="MonteCarloPrediction")
 TargetPolicy = np.ndarray | Callable[[Any], Any] | Any
 
 
@@ -83,14 +88,10 @@ class MonteCarloPrediction(TabularMonteCarlo):
                 f"with predict(), got {type(policy).__name__}"
             )
         self.target_policy = None if loading else policy
-        self.alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
-        if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
-            raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
-        self.recency = int(recency)
-        if not isinstance(exploring_starts, (bool, np.bool_)):
-            raise ValueError(f"exploring_starts must be True or False, got {exploring_starts!r}")
-        self.exploring_starts = bool(exploring_starts)
+        self.alpha, self.recency = check_averaging(alpha, recency)
+        self.exploring_starts = check_flag("exploring_starts", exploring_starts)
         self.deterministic = bool(deterministic)
+        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
         if isinstance(env, str) and self.exploring_starts:
             env = make_with_exploring_starts(env)
         super().__init__(
@@ -107,6 +108,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
             verbose=verbose,
             seed=seed,
             device=device,
+            _init_setup_model=_init_setup_model,
         )
         self._exploring_starts_warned = False
         self._table = None if loading else self._check_target(self.target_policy)
@@ -216,21 +218,3 @@ class MonteCarloPrediction(TabularMonteCarlo):
         self.logger.record("train/states_visited", int(np.count_nonzero(self._n)))
         if np.any(self._n):
             self.logger.record("train/mean_value", float(np.mean(self._v[self._n > 0])))
-
-    def learn(
-        self: SelfMonteCarloPrediction,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int | None = 100,
-        tb_log_name: str = "MonteCarloPrediction",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfMonteCarloPrediction:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )

@@ -1,0 +1,1157 @@
+"""Tests of `sb3_mc.MonteCarloControl` as a Stable-Baselines3 algorithm, modelled on SB3's own test suite.
+
+Worlds used (see /work/shared/REFERENCE.md for the 4x3 world):
+
+- the 4x3 world (`GridWorld4x3-v0`, `GridWorldVecEnv`): 0 1 2 3(+1) / 4 # 6 7(-1) / 8 9 10 11, start 8;
+  its optimal policy at gamma = 0.999 is RIGHT on 0-2, UP on 4, 6, 8 and LEFT on 9-11.
+- a 1x3 corridor with deterministic moves (`transition=eye(4)`): cells 0, 1 and the terminal 2 (+1); every other
+  step pays -0.25 (exactly representable in float32, so the returns below are exact). UP and DOWN bump into the
+  edge and stay; RIGHT moves right; LEFT moves left (or stays in 0). With a time limit of 20 steps and a greedy
+  policy that starts as "UP everywhere", the episodes can be worked out by hand (see `test_truncated_*`).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+import zipfile
+from functools import cache
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CheckpointCallback,
+    EvalCallback,
+    LogEveryNTimesteps,
+    StopTrainingOnMaxEpisodes,
+    StopTrainingOnRewardThreshold,
+)
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import KVWriter, Logger, configure
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from envs import GridWorldEnv, GridWorldVecEnv
+from sb3_mc import ExploringStarts, MonteCarloControl, TabularPolicy, dp
+from sb3_mc.common.episode_log import EpisodeBatch
+
+UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
+FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]
+CORRIDOR = {
+    "rows": 1,
+    "cols": 3,
+    "obstacles": (),
+    "terminals": {(0, 2): 1.0},
+    "step_reward": -0.25,
+    "transition": np.eye(4).tolist(),
+    "start": (0, 0),
+}
+
+
+def corridor_env(max_episode_steps: int = 20) -> gym.Env:
+    return gym.make("GridWorld-v0", max_episode_steps=max_episode_steps, **CORRIDOR)
+
+
+def make_model(env, **kwargs) -> MonteCarloControl:
+    return MonteCarloControl("TabularPolicy", env, **kwargs)
+
+
+# ------------------------------------------------------------------------------ helper environments
+class SpaceEnv(gym.Env):
+    """An env that only has spaces: one-step episodes with random observations."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space | None = None) -> None:
+        self.observation_space = observation_space
+        self.action_space = action_space or spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, True, False, {}
+
+
+class OffsetWalkEnv(gym.Env):
+    """Observations Discrete(5, start=-2), actions Discrete(3, start=1): action a moves by a - 2.
+
+    Starts at -2; reaching 2 ends the episode with reward 1, every other step pays -0.1; episodes are cut after
+    10 steps. Rejects actions outside its action space, so an algorithm that forgets the action offset fails here.
+    """
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Discrete(5, start=-2)
+        self.action_space = spaces.Discrete(3, start=1)
+        self.pos = -2
+        self.steps = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos = -2
+        self.steps = 0
+        return self.pos, {}
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} outside {self.action_space}")
+        self.pos = int(np.clip(self.pos + int(action) - 2, -2, 2))
+        self.steps += 1
+        done = self.pos == 2
+        return self.pos, 1.0 if done else -0.1, done, self.steps >= 10 and not done, {}
+
+
+class GridMultiDiscreteEnv(gym.Env):
+    """A 2x3 grid observed as MultiDiscrete([2, 3]) (row, col); the goal is (1, 2). Actions: 0 down, 1 right.
+
+    Episodes are cut after 10 steps.
+    """
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.MultiDiscrete([2, 3])
+        self.action_space = spaces.Discrete(2)
+        self.pos = np.zeros(2, dtype=np.int64)
+        self.steps = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos = np.zeros(2, dtype=np.int64)
+        self.steps = 0
+        return self.pos.copy(), {}
+
+    def step(self, action):
+        if int(action) == 0:
+            self.pos[0] = min(self.pos[0] + 1, 1)
+        else:
+            self.pos[1] = min(self.pos[1] + 1, 2)
+        self.steps += 1
+        done = bool(self.pos[0] == 1 and self.pos[1] == 2)
+        return self.pos.copy(), 1.0 if done else -0.1, done, self.steps >= 10 and not done, {}
+
+
+class CountingEnv(GridWorldEnv):
+    """The 4x3 world, counting how many times it was constructed."""
+
+    built = 0
+
+    def __init__(self, **kwargs) -> None:
+        type(self).built += 1
+        super().__init__(**kwargs)
+
+
+if "SB3MCTestCounting-v0" not in gym.registry:
+    gym.register(id="SB3MCTestCounting-v0", entry_point=CountingEnv, max_episode_steps=100)
+
+
+class ResetCounter(gym.Wrapper):
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.resets = 0
+
+    def reset(self, **kwargs):
+        self.resets += 1
+        return self.env.reset(**kwargs)
+
+
+class CountSteps(BaseCallback):
+    def __init__(self, stop_at: int | None = None) -> None:
+        super().__init__()
+        self.calls = 0
+        self.stop_at = stop_at
+        self.started = self.ended = 0
+        self.seen_locals: dict = {}
+
+    def _on_training_start(self) -> None:
+        self.started += 1
+
+    def _on_training_end(self) -> None:
+        self.ended += 1
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        if self.calls == 1:
+            self.seen_locals = {k: self.locals.get(k) for k in ("dones", "new_obs", "infos", "rewards", "actions")}
+        return self.stop_at is None or self.calls < self.stop_at
+
+
+class CountingWriter(KVWriter):
+    def __init__(self) -> None:
+        self.dumps: list[dict] = []
+
+    def write(self, key_values, key_excluded, step=0) -> None:
+        self.dumps.append(dict(key_values))
+
+    def close(self) -> None:
+        pass
+
+
+# -------------------------------------------------------------------------------- construction
+def test_construct_with_env_id():
+    model = make_model("GridWorld4x3-v0", exploring_starts=True)
+    assert isinstance(model.policy, TabularPolicy)
+    assert model.env.num_envs == 1
+    assert model.env.get_attr("exploring_starts") == [True]  # the id was made with random starts
+    assert model.q_table.shape == (12, 4) and model.q_table.dtype == np.float64
+    assert model.visit_counts.shape == (12, 4) and model.visit_counts.dtype == np.int64
+    assert model.greedy_policy.shape == (12,)
+    assert not model.q_table.any() and not model.visit_counts.any()
+    assert model.gamma == 1.0 and model.exploring_starts is True
+
+
+def test_construct_with_env_none():
+    # Either a model without env (to be given one by set_env) or a clear ValueError; not an AttributeError.
+    try:
+        model = make_model(None)
+    except ValueError as error:
+        assert "env" in str(error)
+    else:
+        assert model.env is None
+
+
+def test_construct_without_env_for_load(tmp_path):
+    model = make_model(None, _init_setup_model=False)
+    assert model.env is None
+    trained = make_model("GridWorld4x3-v0", seed=0).learn(300)
+    trained.save(tmp_path / "model.zip")
+    loaded = MonteCarloControl.load(tmp_path / "model.zip")
+    assert loaded.env is None
+    np.testing.assert_array_equal(loaded.q_table, trained.q_table)
+    action, _ = loaded.predict(8, deterministic=True)
+    assert action == trained.greedy_policy[8]
+    with pytest.raises(ValueError, match="env"):
+        loaded.learn(10)
+
+
+def test_q_init():
+    model = make_model("GridWorld4x3-v0", policy_kwargs={"q_init": 1.5})
+    assert np.all(model.q_table == 1.5)
+    with pytest.raises(ValueError, match="policy_kwargs"):
+        make_model("GridWorld4x3-v0", policy_kwargs={"net_arch": [64]})
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"gamma": 0.0},
+        {"gamma": 1.5},
+        {"alpha": 0.0},
+        {"alpha": 1.5},
+        {"epsilon": -0.1},
+        {"epsilon": 1.1},
+        {"epsilon": lambda progress: 2.0},
+        {"recency": -1},
+        {"recency": 1.5},
+        {"switch_margin": -1},
+        {"max_episode_steps": 0},
+        {"episodes_per_update": 0},
+        {"first_visit": "yes"},
+        {"exploring_starts": "yes"},
+    ],
+    ids=lambda kw: "-".join(f"{k}={getattr(v, '__name__', v)}" for k, v in kw.items()),
+)
+def test_bad_hyperparameters_raise_before_building(kwargs):
+    before = CountingEnv.built
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        make_model("SB3MCTestCounting-v0", **kwargs)
+    assert CountingEnv.built == before, "the env was built before the hyperparameters were checked"
+
+
+def test_good_hyperparameter_edges_are_accepted():
+    model = make_model(GridWorldVecEnv(2), gamma=1.0, alpha=1.0, epsilon=1.0, recency=0, switch_margin=0.0)
+    assert model.alpha == 1.0 and model.epsilon == 1.0 and model.recency == 0
+    model = make_model(GridWorldVecEnv(2), epsilon=0.0, max_episode_steps=None, episodes_per_update=1)
+    assert model.max_episode_steps is None
+
+
+@pytest.mark.parametrize("exploring_starts", [True, False])
+@pytest.mark.parametrize("env_id, name", [("CartPole-v1", "Box"), ("Pendulum-v1", "Box")])
+def test_unsupported_env_ids_raise_value_error(env_id, name, exploring_starts):
+    with pytest.raises(ValueError, match=name):
+        make_model(env_id, exploring_starts=exploring_starts)
+
+
+@pytest.mark.parametrize(
+    "observation_space, action_space, name",
+    [
+        (spaces.Dict({"a": spaces.Discrete(3)}), None, "Dict"),
+        (spaces.Tuple((spaces.Discrete(3), spaces.Box(0.0, 1.0, shape=(1,)))), None, "Box"),
+        (spaces.MultiDiscrete([[2, 3], [4, 5]]), None, "MultiDiscrete"),
+        (spaces.Discrete(3), spaces.Box(-1.0, 1.0, shape=(1,)), "Box"),
+        (spaces.Discrete(3), spaces.MultiDiscrete([2, 2]), "MultiDiscrete"),
+    ],
+)
+def test_unsupported_spaces_raise_value_error(observation_space, action_space, name):
+    with pytest.raises(ValueError, match=name):
+        make_model(SpaceEnv(observation_space, action_space), exploring_starts=False)
+
+
+# ------------------------------------------------------------------------ state indexing, predict
+def test_discrete_offsets_for_observations_and_actions():
+    model = make_model(OffsetWalkEnv(), exploring_starts=False, epsilon=0.2, seed=0)
+    assert model.n_states == 5 and model.n_actions == 3
+    model.learn(400)  # would raise inside the env if an action came without its +1 offset
+    assert model.visit_counts.sum() > 0
+    model.greedy_policy[:] = [0, 1, 2, 0, 1]
+    action, state = model.predict(-2, deterministic=True)
+    assert state is None and action.shape == () and int(action) == 1
+    actions, _ = model.predict(np.array([-2, -1, 0, 1, 2]), deterministic=True)
+    assert actions.shape == (5,)
+    assert actions.tolist() == [1, 2, 3, 1, 2]
+    assert all(model.action_space.contains(int(a)) for a in actions)
+    with pytest.raises(ValueError, match="outside"):
+        model.predict(3)
+    with pytest.raises(ValueError, match="outside"):
+        model.predict(np.array([0, -3]))
+    # The walker learns to go right (action 3): from -2, returns of -0.1 * steps + 1.
+    model.greedy_policy[:] = 0
+    model.learn(3000)
+    assert model.predict(np.array([-2, -1, 0, 1]), deterministic=True)[0].tolist() == [3, 3, 3, 3]
+
+
+def test_multidiscrete_observations():
+    model = make_model(GridMultiDiscreteEnv(), exploring_starts=True, seed=0)
+    assert model.n_states == 6
+    model.learn(200)
+    action, _ = model.predict(np.array([0, 0]), deterministic=True)
+    assert action.shape == ()
+    actions, _ = model.predict(np.array([[0, 0], [1, 1], [0, 2]]), deterministic=True)
+    assert actions.shape == (3,)
+    # visited: (0, 0) = state 0 always; the goal (1, 2) = state 5 is never a decision state.
+    assert model.visit_counts[0].sum() > 0 and model.visit_counts[5].sum() == 0
+    with pytest.raises(ValueError):
+        model.predict(np.array([2, 0]))
+
+
+def test_blackjack_tuple_observations():
+    model = make_model("Blackjack-v1", seed=0)
+    assert model.n_states == 704 and model.q_table.shape == (704, 2)
+    action, state = model.predict((14, 5, 0), deterministic=True)
+    assert state is None and action.shape == ()
+    batch = (np.array([14, 20, 12]), np.array([5, 10, 1]), np.array([0, 1, 0]))
+    actions, state = model.predict(batch, deterministic=True)
+    assert state is None and actions.shape == (3,)
+    model.greedy_policy[14 * 22 + 5 * 2 + 0] = 1
+    assert int(model.predict((14, 5, 0), deterministic=True)[0]) == 1
+    assert model.predict(batch, deterministic=True)[0].tolist() == [1, 0, 0]
+    with pytest.raises(ValueError, match="outside"):
+        model.predict((40, 5, 0))
+    # the observations of a VecEnv reset go through predict as they are
+    obs = model.env.reset()
+    assert model.predict(obs)[0].shape == (1,)
+
+
+def test_predict_deterministic_is_greedy_and_epsilon_one_is_uniform():
+    model = make_model(GridWorldVecEnv(4), epsilon=1.0, seed=0)
+    rng = np.random.default_rng(0)
+    model.greedy_policy[:] = rng.integers(0, 4, size=12)
+    states = np.arange(12)
+    actions, state = model.predict(states, deterministic=True)
+    assert state is None
+    np.testing.assert_array_equal(actions, model.greedy_policy)
+    random_actions, _ = model.predict(np.full(4000, 8), deterministic=False)
+    counts = np.bincount(random_actions, minlength=4)
+    assert np.all(np.abs(counts - 1000) < 120), counts
+    greedy_model = make_model(GridWorldVecEnv(4), epsilon=0.0)
+    greedy_model.greedy_policy[8] = LEFT
+    assert np.all(greedy_model.predict(np.full(100, 8), deterministic=False)[0] == LEFT)
+
+
+def test_exploring_starts_first_action_is_uniform_then_greedy():
+    model = make_model(GridWorldVecEnv(4), exploring_starts=True, epsilon=0.0, seed=0)
+    model.greedy_policy[:] = DOWN
+    first = model._select_actions(np.full(4000, 8), np.ones(4000, dtype=bool))
+    assert np.all(np.abs(np.bincount(first, minlength=4) - 1000) < 120)
+    later = model._select_actions(np.full(100, 8), np.zeros(100, dtype=bool))
+    assert np.all(later == DOWN)
+
+
+def test_epsilon_schedule_is_followed():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), epsilon=lambda progress: 0.5 * progress, seed=0)
+    assert model.exploration_rate == 0.5
+    seen = []
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append(self.model.exploration_rate)
+            return True
+
+    model.learn(400, callback=Record())
+    assert seen[0] == pytest.approx(0.5 * (1 - 4 / 400), abs=0.01)
+    assert seen[-1] == pytest.approx(0.0, abs=0.01)
+    assert all(a >= b for a, b in zip(seen, seen[1:], strict=False))
+    assert model.policy.epsilon == model.exploration_rate
+
+
+# ----------------------------------------------------------------------------------- learn loop
+def test_learn_exact_timesteps_one_env():
+    model = make_model("GridWorld4x3-v0", seed=0)
+    callback = CountSteps()
+    assert model.learn(64, callback=callback) is model
+    assert model.num_timesteps == 64
+    assert callback.calls == 64
+    assert callback.started == 1 and callback.ended == 1
+
+
+def test_learn_timesteps_rounds_up_to_n_envs():
+    model = make_model(GridWorldVecEnv(8, exploring_starts=True), seed=0)
+    callback = CountSteps()
+    model.learn(100, callback=callback)
+    assert model.num_timesteps == 104
+    assert callback.calls == 13
+
+
+def test_callback_returning_false_stops_at_that_step():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    callback = CountSteps(stop_at=5)
+    model.learn(10_000, callback=callback)
+    assert callback.calls == 5
+    assert model.num_timesteps == 20
+    assert callback.ended == 1
+
+
+def test_update_locals_gives_dones_new_obs_infos():
+    model = make_model(GridWorldVecEnv(3, exploring_starts=True), seed=0)
+    callback = CountSteps()
+    model.learn(30, callback=callback)
+    seen = callback.seen_locals
+    assert np.asarray(seen["dones"]).shape == (3,)
+    assert np.asarray(seen["new_obs"]).shape == (3,)
+    assert isinstance(seen["infos"], list) and len(seen["infos"]) == 3
+    assert np.asarray(seen["rewards"]).shape == (3,)
+
+
+def test_reset_num_timesteps_false_continues_the_running_episode():
+    # The corridor loops on UP (every visit: 20 steps of (0, UP) make one 20-step episode) until the time limit.
+    env = ResetCounter(corridor_env())
+    model = make_model(env, exploring_starts=False, first_visit=False, seed=0)
+    model.learn(7)
+    first_obs = model._last_obs.copy()
+    model.learn(7, reset_num_timesteps=False)
+    assert env.resets == 1, "continuing learn() must not reset the env"
+    assert model.num_timesteps == 14
+    assert model.visit_counts.sum() == 0  # the episode is still running
+    model.learn(6, reset_num_timesteps=False)
+    assert model.num_timesteps == 20
+    # One episode of 20 steps, not two pieces: 20 visits of (0, UP) whose every-visit mean is -0.25 * 21 / 2.
+    assert model.visit_counts[0, UP] == 20 and model.visit_counts.sum() == 20
+    assert model.q_table[0, UP] == pytest.approx(-2.625)
+    assert len(model.ep_info_buffer) == 1 and model.ep_info_buffer[0]["l"] == 20
+    np.testing.assert_array_equal(first_obs, [0])
+    model.learn(5)  # reset_num_timesteps=True: counters restart and the env is reset
+    assert env.resets == 3  # + the auto-reset after the time limit
+    assert model.num_timesteps == 5
+
+
+def test_learn_twice_with_reset_keeps_the_tables():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(400)
+    counts = model.visit_counts.copy()
+    model.learn(400)
+    assert model.num_timesteps == 400
+    assert np.all(model.visit_counts >= counts) and model.visit_counts.sum() > counts.sum()
+
+
+def test_eval_callback(tmp_path):
+    eval_env = Monitor(gym.make("GridWorld4x3-v0"))
+    callback = EvalCallback(
+        eval_env, eval_freq=100, n_eval_episodes=2, log_path=str(tmp_path), best_model_save_path=str(tmp_path)
+    )
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.learn(300, callback=callback)
+    data = np.load(tmp_path / "evaluations.npz")
+    assert data["timesteps"].tolist() == [100, 200, 300]
+    assert data["results"].shape == (3, 2)
+    assert (tmp_path / "best_model.zip").exists()
+    best = MonteCarloControl.load(tmp_path / "best_model.zip")
+    assert best.q_table.shape == (12, 4)
+
+
+def test_checkpoint_callback(tmp_path):
+    callback = CheckpointCallback(save_freq=100, save_path=str(tmp_path), name_prefix="mc")
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.learn(300, callback=callback)
+    assert sorted(os.listdir(tmp_path)) == ["mc_100_steps.zip", "mc_200_steps.zip", "mc_300_steps.zip"]
+    middle = MonteCarloControl.load(tmp_path / "mc_200_steps.zip")
+    assert middle.num_timesteps == 200
+    assert middle.visit_counts.sum() <= model.visit_counts.sum()
+
+
+def test_stop_on_max_episodes():
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.learn(100_000, callback=StopTrainingOnMaxEpisodes(max_episodes=5))
+    assert model._episode_num == 5
+    assert len(model.ep_info_buffer) == 5
+    assert model.num_timesteps == sum(ep["l"] for ep in model.ep_info_buffer)
+
+
+def test_stop_on_reward_threshold_through_eval_callback():
+    eval_env = Monitor(gym.make("GridWorld4x3-v0"))
+    stop = StopTrainingOnRewardThreshold(reward_threshold=-1000.0)
+    callback = EvalCallback(eval_env, eval_freq=50, n_eval_episodes=1, callback_on_new_best=stop)
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.learn(10_000, callback=callback)
+    assert model.num_timesteps == 50
+
+
+def test_log_every_n_timesteps_calls_dump_logs():
+    writer = CountingWriter()
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.set_logger(Logger(folder=None, output_formats=[writer]))
+    model.learn(1000, callback=LogEveryNTimesteps(n_steps=100), log_interval=None)
+    assert len(writer.dumps) == 10
+    assert all("time/fps" in d and "train/states_visited" in d for d in writer.dumps)
+    assert [d["time/total_timesteps"] for d in writer.dumps] == list(range(100, 1001, 100))
+
+
+@pytest.mark.filterwarnings("ignore:rich is experimental")
+def test_progress_bar():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(400, progress_bar=True)
+    assert model.num_timesteps == 400
+
+
+def test_logger_records_csv(tmp_path):
+    model = make_model("GridWorld4x3-v0", seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(3000, log_interval=10)
+    lines = (tmp_path / "progress.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    for key in (
+        "rollout/ep_rew_mean",
+        "rollout/ep_len_mean",
+        "time/fps",
+        "time/episodes",
+        "train/states_visited",
+        "train/policy_changes",
+    ):
+        assert key in header, key
+    rows = [dict(zip(header, line.split(","), strict=True)) for line in lines[1:]]
+    assert len(rows) >= 2
+    episodes = [int(r["time/episodes"]) for r in rows]
+    assert episodes == sorted(episodes) and all(e % 10 == 0 for e in episodes)
+    visited = [int(r["train/states_visited"]) for r in rows]
+    assert visited == sorted(visited) and 0 <= visited[0] and visited[-1] == 9  # all free cells of the 4x3 world
+    assert all(float(r["rollout/ep_len_mean"]) >= 1 for r in rows)
+
+
+def test_tensorboard_run_names(tmp_path):
+    pytest.importorskip("tensorboard")
+    model = make_model("GridWorld4x3-v0", tensorboard_log=str(tmp_path), seed=0)
+    model.learn(200, log_interval=1)
+    model.learn(200, log_interval=1)
+    model.learn(200, log_interval=1, tb_log_name="custom")
+    assert sorted(os.listdir(tmp_path)) == ["MonteCarloControl_1", "MonteCarloControl_2", "custom_1"]
+    for run in os.listdir(tmp_path):
+        assert any(f.startswith("events.out.tfevents") for f in os.listdir(tmp_path / run))
+
+
+# --------------------------------------------------------------------------------- kinds of env
+def test_dummy_vec_env():
+    env = make_vec_env("GridWorld4x3-v0", n_envs=4, seed=0, env_kwargs={"exploring_starts": True})
+    assert isinstance(env, DummyVecEnv)
+    model = make_model(env, seed=0)
+    model.learn(400)
+    assert model.num_timesteps == 400
+    assert model.visit_counts.sum() > 0
+
+
+def test_subproc_vec_env():
+    env = make_vec_env(
+        "GridWorld4x3-v0",
+        n_envs=2,
+        seed=0,
+        env_kwargs={"exploring_starts": True},
+        vec_env_cls=SubprocVecEnv,
+        vec_env_kwargs={"start_method": "fork"},
+    )
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)  # no "always starts in the same state" warning either
+            model = make_model(env, seed=0)
+            model.learn(200)
+        assert model.num_timesteps == 200
+        assert model.visit_counts.sum() > 0
+    finally:
+        env.close()
+
+
+def test_grid_world_vec_env():
+    model = make_model(GridWorldVecEnv(16, exploring_starts=True), seed=0)
+    model.learn(1600)
+    assert model.num_timesteps == 1600
+    assert (model.visit_counts[FREE_4X3].sum(axis=1) > 0).all()
+    assert model.visit_counts[[3, 5, 7]].sum() == 0  # terminals and the obstacle are never decision states
+
+
+# ---------------------------------------------------------------------------------- save / load
+def test_save_load_round_trip(tmp_path):
+    model = make_model(
+        GridWorldVecEnv(4, exploring_starts=True),
+        gamma=0.95,
+        alpha=0.2,
+        recency=3,
+        epsilon=0.05,
+        first_visit=False,
+        exploring_starts=True,
+        seed=0,
+    )
+    model.learn(2000)
+    model.save(tmp_path / "mc.zip")
+    loaded = MonteCarloControl.load(tmp_path / "mc.zip", env=GridWorldVecEnv(4))
+    assert np.array_equal(loaded.q_table, model.q_table)
+    assert np.array_equal(loaded.visit_counts, model.visit_counts)
+    assert np.array_equal(loaded.greedy_policy, model.greedy_policy)
+    for name in ("gamma", "alpha", "recency", "epsilon", "first_visit", "exploring_starts", "num_timesteps"):
+        assert getattr(loaded, name) == getattr(model, name), name
+    states = np.arange(12)
+    np.testing.assert_array_equal(
+        loaded.predict(states, deterministic=True)[0], model.predict(states, deterministic=True)[0]
+    )
+
+
+def test_get_and_set_parameters():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(1000)
+    params = model.get_parameters()
+    assert set(params["policy"]) >= {"q_table", "visit_counts", "greedy_actions"}
+    other = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=1)
+    other.set_parameters(params)
+    assert np.array_equal(other.q_table, model.q_table)
+    assert np.array_equal(other.visit_counts, model.visit_counts)
+    assert np.array_equal(other.greedy_policy, model.greedy_policy)
+    # learning after set_parameters writes into the policy's tables (what get_parameters and save see)
+    other.learn(400)
+    assert other.get_parameters()["policy"]["visit_counts"].sum().item() > model.visit_counts.sum()
+    assert np.array_equal(other.get_parameters()["policy"]["q_table"].numpy(), other.q_table)
+
+
+def test_policy_save_and_load(tmp_path):
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(1000)
+    model.policy.save(tmp_path / "policy.pth")
+    policy = TabularPolicy.load(tmp_path / "policy.pth")
+    assert np.array_equal(policy.q_values, model.q_table)
+    assert np.array_equal(policy.counts, model.visit_counts)
+    assert np.array_equal(policy.greedy, model.greedy_policy)
+    states = np.arange(12)
+    np.testing.assert_array_equal(policy.predict(states, deterministic=True)[0], model.greedy_policy)
+    assert policy(th.as_tensor(states)).tolist() == model.greedy_policy.tolist()
+
+
+def test_load_into_env_with_other_spaces_raises(tmp_path):
+    make_model("GridWorld4x3-v0").save(tmp_path / "mc.zip")
+    with pytest.raises(ValueError, match="space"):
+        MonteCarloControl.load(tmp_path / "mc.zip", env=gym.make("FrozenLake-v1"))
+
+
+@pytest.mark.parametrize("content", [os.urandom(2048), b"this is not a model\n"], ids=["random", "text"])
+def test_load_corrupt_file_raises_value_error(tmp_path, content):
+    path = tmp_path / "corrupt.zip"
+    path.write_bytes(content)
+    with pytest.raises(ValueError):
+        MonteCarloControl.load(path)
+
+
+def test_load_zip_without_model_raises_value_error(tmp_path):
+    path = tmp_path / "other.zip"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError):
+        MonteCarloControl.load(path)
+
+
+def test_load_missing_file_raises_file_not_found(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        MonteCarloControl.load(tmp_path / "nothing_here.zip")
+
+
+def test_load_then_learn_continues(tmp_path):
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(800)
+    model.save(tmp_path / "mc.zip")
+    loaded = MonteCarloControl.load(tmp_path / "mc.zip", env=GridWorldVecEnv(4, exploring_starts=True))
+    loaded.learn(800, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 1600
+    assert np.all(loaded.visit_counts >= model.visit_counts)
+    assert loaded.visit_counts.sum() > model.visit_counts.sum()
+
+
+def two_batches() -> tuple[EpisodeBatch, EpisodeBatch]:
+    first = EpisodeBatch(
+        states=np.array([[8, 8], [9, 4], [10, 0]]),
+        actions=np.array([[1, 0], [1, 1], [1, 0]]),
+        rewards=np.array([[-0.04, -0.04], [-0.04, 0.0], [1.0, 0.0]]),
+        valid=np.array([[True, True], [True, False], [True, False]]),
+        lengths=np.array([3, 1]),
+        envs=np.array([0, 1]),
+    )
+    second = EpisodeBatch(
+        states=np.array([[8], [9], [9], [10]]),
+        actions=np.array([[1], [1], [0], [1]]),
+        rewards=np.array([[0.5], [-0.04], [-0.04], [-1.0]]),
+        valid=np.ones((4, 1), dtype=bool),
+        lengths=np.array([4]),
+        envs=np.array([0]),
+    )
+    return first, second
+
+
+def test_averages_continue_across_save_load(tmp_path):
+    first, second = two_batches()
+    model = make_model(GridWorldVecEnv(2), seed=0)
+    model._train(first)
+    model.save(tmp_path / "mc.zip")
+    loaded = MonteCarloControl.load(tmp_path / "mc.zip", env=GridWorldVecEnv(2))
+    loaded._train(second)
+    reference = make_model(GridWorldVecEnv(2), seed=0)
+    reference._train(first)
+    reference._train(second)
+    assert np.array_equal(loaded.q_table, reference.q_table)
+    assert np.array_equal(loaded.visit_counts, reference.visit_counts)
+    assert np.array_equal(loaded.greedy_policy, reference.greedy_policy)
+    assert loaded.visit_counts[8, RIGHT] == 2  # one return from each batch
+
+
+def test_same_seed_same_tables_other_seed_different():
+    def run(seed):
+        return make_model("GridWorld4x3-v0", seed=seed).learn(3000).q_table.copy()
+
+    a, b, c = run(3), run(3), run(4)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_set_env():
+    model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.learn(400)
+    model.set_env(GridWorldVecEnv(4, exploring_starts=True, seed=5))
+    model.learn(200)
+    assert model.num_timesteps == 200
+    counts = model.visit_counts.sum()
+    model.set_env(make_vec_env("GridWorld4x3-v0", n_envs=4, env_kwargs={"exploring_starts": True}))  # other kind
+    model.learn(400)
+    assert model.visit_counts.sum() > counts
+    with pytest.raises(ValueError, match="space"):
+        model.set_env(make_vec_env("FrozenLake-v1", n_envs=4))
+    with pytest.raises(ValueError, match="space"):
+        model.set_env(GridWorldVecEnv(4, rows=4, cols=4))
+
+
+# --------------------------------------------------------------------------- hand-made worlds
+def test_train_first_visit_vs_every_visit_by_hand():
+    # One episode: (8, RIGHT, r=1), (9, LEFT, r=2), (8, RIGHT, r=4); gamma 0.5 gives G = 3, 4, 4.
+    # A second episode of one step: (4, UP, r=-1); its padding must not touch (0, UP).
+    batch = EpisodeBatch(
+        states=np.array([[8, 4], [9, 0], [8, 0]]),
+        actions=np.array([[RIGHT, UP], [LEFT, UP], [RIGHT, UP]]),
+        rewards=np.array([[1.0, -1.0], [2.0, 0.0], [4.0, 0.0]]),
+        valid=np.array([[True, True], [True, False], [True, False]]),
+        lengths=np.array([3, 1]),
+        envs=np.array([0, 1]),
+    )
+    first = make_model(GridWorldVecEnv(2), gamma=0.5, first_visit=True)
+    first._train(batch)
+    assert first.q_table[8, RIGHT] == 3.0 and first.visit_counts[8, RIGHT] == 1
+    assert first.q_table[9, LEFT] == 4.0 and first.visit_counts[9, LEFT] == 1
+    assert first.q_table[4, UP] == -1.0 and first.visit_counts[4, UP] == 1
+    assert first.visit_counts.sum() == 3 and first.visit_counts[0].sum() == 0
+    every = make_model(GridWorldVecEnv(2), gamma=0.5, first_visit=False)
+    every._train(batch)
+    assert every.q_table[8, RIGHT] == 3.5 and every.visit_counts[8, RIGHT] == 2
+    assert every.q_table[9, LEFT] == 4.0 and every.visit_counts.sum() == 4
+    # policy improvement in the touched states: 8 -> RIGHT, 9 -> LEFT, 4 -> away from UP (lowest best index)
+    assert first.greedy_policy[8] == RIGHT and first.greedy_policy[9] == LEFT and first.greedy_policy[4] == RIGHT
+    assert first.greedy_policy[0] == UP  # untouched
+
+
+def one_step_batch(state: int, action: int, reward: float) -> EpisodeBatch:
+    return EpisodeBatch(
+        states=np.array([[state]]),
+        actions=np.array([[action]]),
+        rewards=np.array([[reward]]),
+        valid=np.array([[True]]),
+        lengths=np.array([1]),
+        envs=np.array([0]),
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs, expected",
+    [
+        ({"recency": 0}, 3.0),  # the plain mean of 1, 2, 3, 6
+        ({"recency": 2}, 4.25),  # weights 2, 6, 12, 20
+        ({"alpha": 0.5}, 0.5 * 6 + 0.25 * 3 + 0.125 * 2 + 0.0625 * 1),
+    ],
+)
+def test_averaging_modes_by_hand(kwargs, expected):
+    model = make_model(GridWorldVecEnv(1), **kwargs)
+    for g in (1.0, 2.0, 3.0, 6.0):
+        model._train(one_step_batch(8, RIGHT, g))
+    assert model.q_table[8, RIGHT] == pytest.approx(expected, abs=1e-12)
+    assert model.visit_counts[8, RIGHT] == 4
+
+
+def test_switch_margin():
+    model = make_model(GridWorldVecEnv(1), switch_margin=1.0, recency=0)
+    model._train(one_step_batch(8, RIGHT, 0.5))
+    assert model.greedy_policy[8] == UP  # 0.5 better than UP's 0, not by more than the margin
+    model._train(one_step_batch(8, LEFT, 3.0))
+    assert model.greedy_policy[8] == LEFT
+    plain = make_model(GridWorldVecEnv(1), switch_margin=0.0)
+    plain._train(one_step_batch(8, RIGHT, 0.5))
+    assert plain.greedy_policy[8] == RIGHT
+
+
+# Episodes of the corridor with a 20-step limit, greedy from "UP everywhere", ties to the lowest index:
+#   1: (0, UP) x 20                 -> Q(0, UP) < 0, so 0 turns RIGHT
+#   2: (0, RIGHT), (1, UP) x 19     -> Q(0, RIGHT) = -5 < 0 = Q(0, DOWN): 0 turns DOWN; 1 turns RIGHT
+#   3: (0, DOWN) x 20               -> 0 turns LEFT
+#   4, 5: (0, LEFT) x 20            -> all four Q(0, .) equal: LEFT stays
+# All five are cut by the time limit: learn(100) is exactly these five episodes.
+FIRST_VISIT_COUNTS = {(0, UP): 1, (0, RIGHT): 1, (1, UP): 1, (0, DOWN): 1, (0, LEFT): 2}
+EVERY_VISIT_COUNTS = {(0, UP): 20, (0, RIGHT): 1, (1, UP): 19, (0, DOWN): 20, (0, LEFT): 40}
+
+
+def counts_as_dict(model: MonteCarloControl) -> dict:
+    rows, cols = np.nonzero(model.visit_counts)
+    return {(int(s), int(a)): int(model.visit_counts[s, a]) for s, a in zip(rows, cols, strict=True)}
+
+
+@pytest.mark.parametrize("first_visit", [True, False])
+def test_truncated_episodes_are_learnt_from(first_visit):
+    env = corridor_env()
+    model = make_model(env, exploring_starts=False, first_visit=first_visit, episodes_per_update=1)
+    assert model.learn_from_truncated is True  # the default
+    model.learn(100)
+    assert model._episode_num == 5
+    assert counts_as_dict(model) == (FIRST_VISIT_COUNTS if first_visit else EVERY_VISIT_COUNTS)
+    if first_visit:
+        assert model.q_table[0].tolist() == [-5.0, -5.0, -5.0, -5.0]
+        assert model.q_table[1, UP] == -4.75
+    else:
+        assert model.q_table[0].tolist() == [-2.625, -5.0, -2.625, -2.625]
+        assert model.q_table[1, UP] == pytest.approx(-2.5)
+    assert model.greedy_policy[:2].tolist() == [LEFT, RIGHT]
+
+
+def test_truncated_episodes_are_ignored_when_asked():
+    model = make_model(corridor_env(), exploring_starts=False, learn_from_truncated=False, episodes_per_update=1)
+    model.learn(100)
+    assert model._episode_num == 5
+    assert model.visit_counts.sum() == 0
+    assert not model.q_table.any()
+    assert model.greedy_policy.tolist() == [UP, UP, UP]
+
+
+def test_terminated_episodes_count_even_without_learning_from_truncated():
+    # The same corridor with exploring starts: some episodes reach the +1 cell and are learnt from.
+    env = gym.make("GridWorld-v0", max_episode_steps=20, exploring_starts=True, **CORRIDOR)
+    model = make_model(env, exploring_starts=True, learn_from_truncated=False, seed=0)
+    model.learn(400)
+    assert model.visit_counts.sum() > 0
+    assert model.q_table[1, RIGHT] == 1.0  # every return of (1, RIGHT) is the terminal's +1
+
+
+def test_env_without_time_limit_does_not_hang():
+    env = GridWorldEnv(**CORRIDOR)  # no TimeLimit: the greedy "UP" loops forever
+    model = make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50)
+    with pytest.warns(UserWarning, match="without ending") as record:
+        model.learn(300)
+    assert sum("without ending" in str(w.message) for w in record) == 1
+    assert model.num_timesteps == 300
+    assert model.visit_counts.sum() > 0
+    assert model.visit_counts[0, UP] == 1  # the first 50 steps, learnt from as one truncated episode
+    assert model.q_table[0, UP] == pytest.approx(-0.25 * 50)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.learn(300, reset_num_timesteps=False)  # warned once per model, not per learn()
+
+
+# ------------------------------------------------------------------------- exploring-starts warning
+def test_warns_once_when_the_env_always_starts_in_the_same_state():
+    model = make_model(gym.make("FrozenLake-v1"), exploring_starts=True, seed=0)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        model.learn(200)
+        model.learn(200)
+    messages = [str(w.message) for w in record if "same state" in str(w.message)]
+    assert len(messages) == 1
+    assert "ExploringStarts" in messages[0]
+
+
+@pytest.mark.parametrize(
+    "env_factory",
+    [
+        lambda: "FrozenLake-v1",  # the id gets the ExploringStarts wrapper
+        lambda: ExploringStarts(gym.make("FrozenLake-v1")),
+        lambda: GridWorldVecEnv(2, exploring_starts=True),
+    ],
+    ids=["id", "wrapper", "grid-vec-env"],
+)
+def test_no_warning_when_starts_are_random(env_factory):
+    model = make_model(env_factory(), exploring_starts=True, seed=0)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        model.learn(200)
+    assert not [w for w in record if "same state" in str(w.message)]
+
+
+def test_no_warning_without_exploring_starts():
+    model = make_model(gym.make("FrozenLake-v1"), exploring_starts=False, epsilon=0.1, seed=0)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        model.learn(200)
+    assert not [w for w in record if "same state" in str(w.message)]
+
+
+def test_id_with_exploring_starts_uses_the_wrapper():
+    model = make_model("FrozenLake-v1", exploring_starts=True)
+    assert model.env.env_is_wrapped(ExploringStarts) == [True]
+    plain = make_model("FrozenLake-v1", exploring_starts=False, epsilon=0.1)
+    assert plain.env.env_is_wrapped(ExploringStarts) == [False]
+
+
+# ---------------------------------------------------------------------------------- convergence
+@pytest.fixture(scope="module")
+def converged_4x3() -> MonteCarloControl:
+    model = make_model(GridWorldVecEnv(64, seed=0, exploring_starts=True), gamma=0.999, seed=0)
+    return model.learn(1_500_000)
+
+
+def test_4x3_reaches_the_optimal_policy(converged_4x3):
+    optimal = dp.value_iteration(GridWorldEnv(), gamma=0.999)
+    assert optimal.policy[FREE_4X3].tolist() == [1, 1, 1, 0, 0, 0, 3, 3, 3]  # > > > / ^ ^ / ^ < < <
+    np.testing.assert_array_equal(converged_4x3.greedy_policy[FREE_4X3], optimal.policy[FREE_4X3])
+    # the greedy actions' Q estimates are close to Q*
+    greedy_q = converged_4x3.q_table[FREE_4X3, converged_4x3.greedy_policy[FREE_4X3]]
+    np.testing.assert_allclose(greedy_q, optimal.V[FREE_4X3], atol=0.05)
+
+
+@pytest.mark.filterwarnings("ignore:Evaluation environment is not wrapped")  # GridWorldVecEnv reports episodes
+def test_evaluate_policy_after_convergence(converged_4x3):
+    eval_env = Monitor(gym.make("GridWorld4x3-v0"))
+    eval_env.reset(seed=0)
+    mean, std = evaluate_policy(converged_4x3, eval_env, n_eval_episodes=200, deterministic=True)
+    assert mean > 0.6  # the optimal policy's expected return from the start is 0.745
+    vec_mean, _ = evaluate_policy(converged_4x3, GridWorldVecEnv(8, seed=1), n_eval_episodes=200)
+    assert vec_mean > 0.6
+
+
+def test_frozen_lake_converges():
+    # Exploring starts alone are slow here (gamma = 1, long episodes, ties at state 0); a little epsilon helps.
+    env = make_vec_env("FrozenLake-v1", n_envs=32, seed=1, wrapper_class=ExploringStarts)
+    model = make_model(env, gamma=1.0, epsilon=0.1, seed=1)
+    model.learn(200_000)
+    base = gym.make("FrozenLake-v1").unwrapped
+    optimum = dp.value_iteration(base, gamma=1.0).V[0]
+    assert optimum == pytest.approx(0.8235, abs=1e-4)
+    value = dp.policy_evaluation(base, model.greedy_policy, gamma=1.0)[0]
+    assert value > optimum - 0.05
+
+
+# Blackjack-v1 rules (sab=False, natural=False), infinite deck: cards 1-9 with probability 1/13, 10 with 4/13.
+CARD_P = {c: (4 / 13 if c == 10 else 1 / 13) for c in range(1, 11)}
+
+
+def hand_total(raw: int, ace: bool) -> int:
+    return raw + 10 if ace and raw + 10 <= 21 else raw
+
+
+@cache
+def dealer_outcomes(raw: int, ace: bool) -> tuple:
+    """Distribution of the dealer's final score (0 = bust) from `raw` points: draws to 17, stands on soft 17."""
+    total = hand_total(raw, ace)
+    if total >= 17:
+        return (((total if total <= 21 else 0), 1.0),)
+    out: dict = {}
+    for card, p in CARD_P.items():
+        for score, q in dealer_outcomes(raw + card, ace or card == 1):
+            out[score] = out.get(score, 0.0) + p * q
+    return tuple(out.items())
+
+
+def stick_value(player_total: int, dealer_card: int) -> float:
+    value = 0.0
+    for hidden, p in CARD_P.items():
+        for score, q in dealer_outcomes(dealer_card + hidden, dealer_card == 1 or hidden == 1):
+            value += p * q * ((player_total > score) - (player_total < score))
+    return value
+
+
+@cache
+def optimal_value(raw: int, ace: bool, dealer_card: int) -> float:
+    total = hand_total(raw, ace)
+    return max(stick_value(total, dealer_card), hit_value(raw, ace, dealer_card))
+
+
+def hit_value(raw: int, ace: bool, dealer_card: int) -> float:
+    value = 0.0
+    for card, p in CARD_P.items():
+        new_raw, new_ace = raw + card, ace or card == 1
+        value += p * (-1.0 if hand_total(new_raw, new_ace) > 21 else optimal_value(new_raw, new_ace, dealer_card))
+    return value
+
+
+class NumpyBlackjackVecEnv(VecEnv):
+    """Blackjack-v1's rules for many tables at once in numpy, with Example 5.3's exploring starts.
+
+    The real Blackjack-v1 steps at about 10,000 steps/s here; the 1,000,000 steps used below would take well over
+    a minute, this takes two seconds. `test_blackjack_real_env_*` checks the real env on a small budget.
+    """
+
+    exploring_starts = True
+    render_mode = None
+
+    def __init__(self, n_envs: int, seed: int | None = None) -> None:
+        obs_space = spaces.Tuple((spaces.Discrete(32), spaces.Discrete(11), spaces.Discrete(2)))
+        super().__init__(n_envs, obs_space, spaces.Discrete(2))
+        self._rng = np.random.default_rng(seed)
+        self._pending_seed: int | None = None
+        self.raw = np.zeros(n_envs, dtype=np.int64)
+        self.ace = np.zeros(n_envs, dtype=bool)
+        self.show = np.zeros(n_envs, dtype=np.int64)
+        self.hidden = np.zeros(n_envs, dtype=np.int64)
+        self._actions = np.zeros(n_envs, dtype=np.int64)
+
+    def _cards(self, k: int) -> np.ndarray:
+        return np.minimum(self._rng.integers(1, 14, size=k), 10)
+
+    def _deal(self, idx: np.ndarray) -> None:
+        total = self._rng.integers(12, 22, size=idx.size)
+        ace = self._rng.integers(0, 2, size=idx.size).astype(bool)
+        self.raw[idx] = total - 10 * ace
+        self.ace[idx] = ace
+        self.show[idx] = self._rng.integers(1, 11, size=idx.size)
+        self.hidden[idx] = self._cards(idx.size)
+
+    def _obs(self) -> tuple:
+        usable = self.ace & (self.raw + 10 <= 21)
+        return self.raw + 10 * usable, self.show.copy(), usable.astype(np.int64)
+
+    def seed(self, seed: int | None = None) -> list:
+        self._pending_seed = seed
+        return [seed] * self.num_envs
+
+    def reset(self):
+        if self._pending_seed is not None:
+            self._rng = np.random.default_rng(self._pending_seed)
+            self._pending_seed = None
+        self._deal(np.arange(self.num_envs))
+        return self._obs()
+
+    def step_async(self, actions) -> None:
+        self._actions = np.asarray(actions).reshape(-1)
+
+    def step_wait(self):
+        n = self.num_envs
+        rewards = np.zeros(n, dtype=np.float32)
+        dones = np.zeros(n, dtype=bool)
+        hitting = np.flatnonzero(self._actions == 1)
+        if hitting.size:
+            cards = self._cards(hitting.size)
+            self.raw[hitting] += cards
+            self.ace[hitting] |= cards == 1
+            bust = hitting[self.raw[hitting] > 21]
+            rewards[bust] = -1.0
+            dones[bust] = True
+        sticking = np.flatnonzero(self._actions == 0)
+        if sticking.size:
+            player = self._obs()[0][sticking]
+            d_raw = self.show[sticking] + self.hidden[sticking]
+            d_ace = (self.show[sticking] == 1) | (self.hidden[sticking] == 1)
+            while True:
+                d_total = np.where(d_ace & (d_raw + 10 <= 21), d_raw + 10, d_raw)
+                draw = np.flatnonzero(d_total < 17)
+                if draw.size == 0:
+                    break
+                cards = self._cards(draw.size)
+                d_raw[draw] += cards
+                d_ace[draw] |= cards == 1
+            dealer = np.where(d_total > 21, 0, d_total)
+            rewards[sticking] = np.sign(player - dealer)
+            dones[sticking] = True
+        infos = [{} for _ in range(n)]
+        finished = np.flatnonzero(dones)
+        last = self._obs()
+        for i in finished.tolist():
+            infos[i] = {"terminal_observation": tuple(int(p[i]) for p in last), "TimeLimit.truncated": False}
+        if finished.size:
+            self._deal(finished)
+        return self._obs(), rewards, dones, infos
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self, attr_name)] * self.num_envs
+
+    def set_attr(self, attr_name, value, indices=None):
+        raise AttributeError(attr_name)
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        raise AttributeError(method_name)
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * self.num_envs
+
+
+def blackjack_state(player_total: int, dealer_card: int, ace: int) -> int:
+    return player_total * 22 + dealer_card * 2 + ace
+
+
+def test_blackjack_exact_values_match_the_book():
+    # Sanity of the exact reference: sticking on 20 against a 10 is worth about +0.435, and the near-ties the
+    # book's policy hides: 16 vs 10 (hit better by 0.006), 15 vs 10 (0.040), 16 vs 9 (0.034).
+    assert stick_value(20, 10) == pytest.approx(0.435, abs=0.001)
+    assert 0 < hit_value(16, False, 10) - stick_value(16, 10) < 0.01
+    assert 0 < hit_value(15, False, 10) - stick_value(15, 10) < 0.05
+    assert 0 < hit_value(16, False, 9) - stick_value(16, 9) < 0.05
+
+
+def test_blackjack_reaches_the_books_policy():
+    # The textbook's plain sample averages (recency=0): the returns after sticking are stationary, and with them
+    # 1M steps (about 700,000 hands) settle every decision below on ten seeds out of ten (checked: seeds 0-9).
+    model = make_model(NumpyBlackjackVecEnv(512), gamma=1.0, recency=0, seed=0)
+    model.learn(1_000_000)
+    policy = model.greedy_policy.reshape(32, 11, 2)
+    no_ace = policy[:, :, 0]
+    # Sutton & Barto Fig. 5.2, no usable ace: stick on 20 and 21 against every dealer card ...
+    assert np.all(no_ace[20:22, 1:11] == 0)
+    # ... and hit 12-16 against 7-10, except the near-ties 15 vs 10, 16 vs 9 and 16 vs 10 (gaps < 0.05)
+    hits = no_ace[12:17, 7:11] == 1
+    hits[3, 3] = hits[4, 2] = hits[4, 3] = True
+    assert hits.all(), no_ace[12:17, 7:11]
+    # Q(stick) does not depend on the policy: it matches the exact values, on average very closely
+    errors = [
+        model.q_table[blackjack_state(t, c, a), 0] - stick_value(t, c)
+        for t in range(12, 22)
+        for c in range(1, 11)
+        for a in (0, 1)
+    ]
+    assert abs(np.mean(errors)) < 0.02
+    assert np.max(np.abs(errors)) < 0.2
+
+
+def test_blackjack_real_env_learns_stick_values():
+    model = make_model("Blackjack-v1", gamma=1.0, seed=0)  # the id gets ExploringStarts (Example 5.3)
+    assert model.env.env_is_wrapped(ExploringStarts) == [True]
+    model.learn(20_000)
+    counts = model.visit_counts.reshape(32, 11, 2, 2)
+    assert np.all(counts[12:22, 1:11, :, :].sum(axis=-1) > 0)  # every start state of Example 5.3 was played
+    assert counts[:4].sum() == 0 and counts[:, 0].sum() == 0  # impossible sums and dealer card 0
+    n_stick, errors = [], []
+    for t in range(12, 22):
+        for c in range(1, 11):
+            for a in (0, 1):
+                s = blackjack_state(t, c, a)
+                if model.visit_counts[s, 0]:
+                    n_stick.append(model.visit_counts[s, 0])
+                    errors.append(model.q_table[s, 0] - stick_value(t, c))
+    # the real env and the exact model agree: the pooled error of Q(stick) is small
+    assert len(errors) > 150
+    assert abs(np.average(errors, weights=n_stick)) < 0.05
+    assert np.all(model.greedy_policy.reshape(32, 11, 2)[21, 1:11, :] == 0)  # never hit on 21
