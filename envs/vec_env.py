@@ -222,7 +222,16 @@ class GridWorldVecEnv(VecEnv):
         return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
+        """True only for SB3's Monitor: the copies report Monitor's `info["episode"]` themselves.
+
+        That is what `evaluate_policy` and `EvalCallback` check before trusting episode returns.
+        """
+        from stable_baselines3.common.monitor import Monitor
+
+        wrapped = (
+            isinstance(wrapper_class, type) and issubclass(Monitor, wrapper_class) and wrapper_class is not gym.Wrapper
+        )
+        return [wrapped for _ in self._indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [rendering.rgb(self.layout, int(s)) for s in self._state]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import warnings
 from collections import Counter
 
 import gymnasium as gym
@@ -499,7 +500,8 @@ def test_vec_normalize_wraps():
 def test_evaluate_policy_with_trivial_model():
     env = GridWorldVecEnv(3, seed=0, transition=EYE, start=(0, 0))
     model = ConstantModel(3, RIGHT)  # 0 -> 1 -> 2 -> +1
-    with pytest.warns(UserWarning, match="Monitor"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "not wrapped with a Monitor" warning: it reports episodes itself
         rewards, lengths = evaluate_policy(model, env, n_eval_episodes=6, return_episode_rewards=True)
     assert rewards == pytest.approx([0.92] * 6)
     assert lengths == [3] * 6
@@ -521,7 +523,8 @@ def test_get_attr_env_method_env_is_wrapped():
     assert env.get_attr("nrow", indices=[0, 2]) == [3, 3]
     assert env.env_method("get_wrapper_attr", "ncol") == [4, 4, 4]
     assert env.env_method("get_wrapper_attr", "ncol", indices=1) == [4]
-    assert env.env_is_wrapped(Monitor) == [False, False, False]
+    # the copies report Monitor's episode statistics themselves, which is what SB3's evaluation checks for
+    assert env.env_is_wrapped(Monitor) == [True, True, True]
     assert env.env_is_wrapped(gym.Wrapper, indices=[1]) == [False]
 
 
