@@ -150,7 +150,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 "TabularPolicy",
                 vec_env,
                 exploring_starts=exploring,
-                recency=3 if args.recency is None else args.recency,
+                **({} if args.recency is None else {"recency": args.recency}),
                 epsilon=args.epsilon,
                 **common,
             )
@@ -332,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, default=None)
     train.add_argument("--gamma", type=float, default=1.0)
     train.add_argument("--alpha", type=float, default=None, help="constant step size (default: sample averages)")
-    train.add_argument("--recency", type=int, default=None, help="recency weight of the averages (mc: 3)")
+    train.add_argument("--recency", type=int, default=None, help="recency weight of the averages (mc: 1)")
     train.add_argument("--epsilon", type=float, default=0.0, help="epsilon-soft exploration (mc)")
     train.add_argument("--every-visit", action="store_true", help="every-visit instead of first-visit returns")
     train.add_argument("--no-exploring-starts", action="store_true", help="start where the env starts")

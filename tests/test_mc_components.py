@@ -1,7 +1,7 @@
 """Unit tests of the building blocks of the Monte Carlo algorithms.
 
 - `sb3_mc.common.returns`: discounted returns of padded (time, episode) batches and first-visit masks.
-- `sb3_mc.common.averaging`: sample averages, recency-weighted averages, constant step sizes.
+- `sb3_mc.common.averaging`: sample averages, time-weighted averages, constant step sizes.
 - `sb3_mc.common.episode_log`: the ring of running episodes and the batches of finished ones.
 - `sb3_mc.common.tabular_spaces`: state indexing of Discrete / MultiDiscrete / Tuple observations.
 
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from sb3_mc.common.averaging import accumulate, retained_weight
+from sb3_mc.common.averaging import RecencyClock, accumulate
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
@@ -107,35 +107,66 @@ class TestFirstVisitMask:
 
 
 # ------------------------------------------------------------------------------------- averaging
-def feed_one_by_one(returns, alpha=None, recency=0, key=0, size=3):
+def feed_one_by_one(returns, alpha=None, weights_by_time=None, key=0, size=3):
+    """Feed one return per batch; the t-th batch weighs weights_by_time[t] (1 throughout by default)."""
     table = np.zeros(size)
+    weights = np.zeros(size)
     counts = np.zeros(size, dtype=np.int64)
-    for g in returns:
-        accumulate(table, counts, np.array([key]), np.array([float(g)]), alpha, recency)
+    for t, g in enumerate(returns):
+        w = 1.0 if weights_by_time is None else weights_by_time[t]
+        accumulate(table, weights, counts, np.array([key]), np.array([float(g)]), alpha, w)
     return table, counts
 
 
 class TestAveraging:
     def test_plain_sample_average(self):
-        table, counts = feed_one_by_one([1.0, 2.0, 3.0, 6.0], recency=0)
+        table, counts = feed_one_by_one([1.0, 2.0, 3.0, 6.0])
         assert table[0] == pytest.approx(3.0, abs=1e-12)
         assert counts.tolist() == [4, 0, 0]
         assert table[1] == 0.0 and table[2] == 0.0
 
-    def test_recency_two_weights_i_times_i_plus_one(self):
-        # Weights 1*2, 2*3, 3*4, 4*5 = 2, 6, 12, 20: (2*1 + 6*2 + 12*3 + 20*6) / 40 = 170 / 40.
-        table, _ = feed_one_by_one([1.0, 2.0, 3.0, 6.0], recency=2)
-        assert table[0] == pytest.approx(4.25, abs=1e-12)
+    def test_time_weights_squared(self):
+        # recency 2 at episodes 1, 2, 3, 4: weights 1, 4, 9, 16 -> (1 + 8 + 27 + 96) / 30.
+        clock = RecencyClock(2)
+        weights = [clock.weight(t, []) for t in (1, 2, 3, 4)]
+        assert weights == [1.0, 4.0, 9.0, 16.0]
+        table, _ = feed_one_by_one([1.0, 2.0, 3.0, 6.0], weights_by_time=weights)
+        assert table[0] == pytest.approx(132 / 30, abs=1e-12)
 
-    def test_recency_is_step_size_one_plus_r_over_n_plus_r(self):
+    def test_weighted_batches_equal_numpy_average(self):
         rng = np.random.default_rng(3)
         returns = rng.normal(size=30)
-        for recency in (1, 2, 5):
-            q = 0.0
-            for n, g in enumerate(returns, start=1):
-                q += (1 + recency) / (n + recency) * (g - q)
-            table, _ = feed_one_by_one(returns, recency=recency)
-            assert table[0] == pytest.approx(q, rel=1e-10)
+        w = rng.uniform(0.1, 5.0, size=30)
+        table, _ = feed_one_by_one(returns, weights_by_time=w)
+        assert table[0] == pytest.approx(np.average(returns, weights=w), rel=1e-10)
+
+    def test_stale_returns_fade_by_time_not_by_count(self):
+        # 100 old returns of -10 at t = 1, then one new return of 1 at t = 100 with recency 1: the old ones
+        # weigh 100 in total, the new one 100, so the mean is halfway, not 1/101 of the way.
+        table = np.zeros(1)
+        weights = np.zeros(1)
+        counts = np.zeros(1, dtype=np.int64)
+        accumulate(table, weights, counts, np.zeros(100, dtype=np.int64), np.full(100, -10.0), None, 1.0)
+        accumulate(table, weights, counts, np.array([0]), np.array([1.0]), None, 100.0)
+        assert table[0] == pytest.approx(-4.5)
+        assert counts[0] == 101
+
+    def test_clock_rescales_without_changing_the_averages(self):
+        clock = RecencyClock(3)
+        table, weights, counts = np.zeros(2), np.zeros(2), np.zeros(2, dtype=np.int64)
+        reference = []
+        for t, g in ((10, 1.0), (10**40, 2.0), (10**60, 5.0)):
+            w = clock.weight(t, [weights])
+            accumulate(table, weights, counts, np.array([0]), np.array([g]), None, w)
+            reference.append((float(t) ** 3, g))
+        assert clock.t_ref > 1.0 and np.isfinite(weights).all() and weights.max() < 1e300
+        ws = np.array([w for w, _ in reference])
+        gs = np.array([g for _, g in reference])
+        assert table[0] == pytest.approx(float((ws * gs).sum() / ws.sum()), rel=1e-9)
+
+    def test_recency_zero_is_always_weight_one(self):
+        clock = RecencyClock(0)
+        assert {clock.weight(t, []) for t in (0, 1, 10**9)} == {1.0}
 
     def test_constant_alpha(self):
         # Q = 0 + 0.5 (4 - 0) = 2, then 2 + 0.5 (8 - 2) = 5.
@@ -147,7 +178,7 @@ class TestAveraging:
         # m returns of one key in one batch: the old value keeps (1 - alpha)**m, the batch mean gets the rest.
         table = np.array([1.0, 0.0])
         counts = np.array([5, 0])
-        accumulate(table, counts, np.array([0, 0, 0]), np.array([2.0, 4.0, 6.0]), 0.5, 2)
+        accumulate(table, np.zeros(2), counts, np.array([0, 0, 0]), np.array([2.0, 4.0, 6.0]), 0.5)
         assert table[0] == pytest.approx(0.125 * 1.0 + 0.875 * 4.0)
         assert counts.tolist() == [8, 0]
 
@@ -160,17 +191,17 @@ class TestAveraging:
         keys = rng.integers(0, 5, size=200)
         returns = rng.normal(size=200)
         batch_table, batch_counts = np.zeros(5), np.zeros(5, dtype=np.int64)
-        accumulate(batch_table, batch_counts, keys, returns, None, 0)
+        accumulate(batch_table, np.zeros(5), batch_counts, keys, returns, None)
         for k in range(5):
             assert batch_table[k] == pytest.approx(returns[keys == k].mean(), rel=1e-10)
             assert batch_counts[k] == np.count_nonzero(keys == k)
 
     def test_returns_touched_keys_and_ignores_empty(self):
-        table, counts = np.zeros(6), np.zeros(6, dtype=np.int64)
-        touched = accumulate(table, counts, np.array([4, 1, 4]), np.array([1.0, 2.0, 3.0]), None, 2)
+        table, weights, counts = np.zeros(6), np.zeros(6), np.zeros(6, dtype=np.int64)
+        touched = accumulate(table, weights, counts, np.array([4, 1, 4]), np.array([1.0, 2.0, 3.0]), None)
         assert sorted(touched.tolist()) == [1, 4]
         before = table.copy()
-        touched = accumulate(table, counts, np.array([], dtype=np.int64), np.array([]), None, 2)
+        touched = accumulate(table, weights, counts, np.array([], dtype=np.int64), np.array([]), None)
         assert touched.size == 0
         np.testing.assert_array_equal(table, before)
 
@@ -180,20 +211,14 @@ class TestAveraging:
         keys_small = rng.integers(0, 100, size=500)
         returns = rng.normal(size=500)
         small, small_n = np.zeros(100), np.zeros(100, dtype=np.int64)
-        accumulate(small, small_n, keys_small, returns, None, 2)
+        accumulate(small, np.zeros(100), small_n, keys_small, returns, None, 2.0)
         big, big_n = np.zeros(70_000), np.zeros(70_000, dtype=np.int64)
         offset = 69_000
-        touched = accumulate(big, big_n, keys_small + offset, returns, None, 2)
+        touched = accumulate(big, np.zeros(70_000), big_n, keys_small + offset, returns, None, 2.0)
         np.testing.assert_allclose(big[offset : offset + 100], small, rtol=1e-12)
         np.testing.assert_array_equal(big_n[offset : offset + 100], small_n)
         assert big[:offset].sum() == 0.0
         assert set(touched.tolist()) == set((np.unique(keys_small) + offset).tolist())
-
-    def test_retained_weight(self):
-        # recency 0: old n / (n + m); recency 1: n (n+1) / ((n+m) (n+m+1)).
-        np.testing.assert_allclose(retained_weight(np.array([3]), np.array([1]), 0), [3 / 4])
-        np.testing.assert_allclose(retained_weight(np.array([3]), np.array([2]), 1), [(3 * 4) / (5 * 6)])
-        np.testing.assert_allclose(retained_weight(np.array([0]), np.array([4]), 2), [0.0])
 
 
 # ----------------------------------------------------------------------------------- episode log

@@ -783,13 +783,14 @@ def one_step_batch(state: int, action: int, reward: float) -> EpisodeBatch:
     "kwargs, expected",
     [
         ({"recency": 0}, 3.0),  # the plain mean of 1, 2, 3, 6
-        ({"recency": 2}, 4.25),  # weights 2, 6, 12, 20
+        ({"recency": 2}, 132 / 30),  # returns at episodes 1, 2, 3, 4 weigh 1, 4, 9, 16
         ({"alpha": 0.5}, 0.5 * 6 + 0.25 * 3 + 0.125 * 2 + 0.0625 * 1),
     ],
 )
 def test_averaging_modes_by_hand(kwargs, expected):
     model = make_model(GridWorldVecEnv(1), **kwargs)
-    for g in (1.0, 2.0, 3.0, 6.0):
+    for episode, g in enumerate((1.0, 2.0, 3.0, 6.0), start=1):
+        model._episodes_seen = episode
         model._train(one_step_batch(8, RIGHT, g))
     assert model.q_table[8, RIGHT] == pytest.approx(expected, abs=1e-12)
     assert model.visit_counts[8, RIGHT] == 4

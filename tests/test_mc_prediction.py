@@ -319,7 +319,7 @@ def test_trained_monte_carlo_control_is_evaluated_with_its_greedy_policy():
     control = MonteCarloControl(
         "TabularPolicy", envs.GridWorldVecEnv(16, exploring_starts=True, seed=0), exploring_starts=True, seed=0
     )
-    control.learn(20_000)
+    control.learn(150_000)
     greedy = control.greedy_policy.copy()
     exact = dp_values(greedy)
     assert np.all(np.isfinite(exact[FREE_STATES]))  # a proper policy: its episodes end

@@ -1,50 +1,52 @@
-"""How returns are averaged into the value tables: sample averages, recency-weighted averages, constant alpha."""
+"""How returns are averaged into the value tables: sample averages, time-weighted averages, constant alpha."""
 
 from __future__ import annotations
 
 import numpy as np
 
+# Rescale the weight tables when the newest weight passes this (the ratios, all that matters, stay the same).
+_MAX_WEIGHT = 1e150
 
-def retained_weight(counts: np.ndarray, new: np.ndarray, recency: int) -> np.ndarray:
-    """The weight the old estimate keeps when `new` returns join `counts` earlier ones.
 
-    The i-th return of a table entry gets weight w_i = i (i+1) ... (i+recency-1), so the estimate after n
-    returns is the weighted mean with total weight W(n) = n (n+1) ... (n+recency) / (recency+1), the
-    same as the step size (1 + recency) / (n + recency) applied return by return. recency = 0 is the plain
-    sample average (step size 1/n). Returns arriving in the same batch share the batch's weight.
+class RecencyClock:
+    """The weight of the returns of a batch: (t / t_ref) ** recency, t = episodes seen so far by the algorithm.
+
+    Weighting by the time a return arrives, not by how many returns the entry already has, lets the returns of
+    early policies fade even for actions that exploration rarely samples once they are no longer greedy.
+    recency = 0 gives every return weight 1: the plain sample average.
     """
-    old = counts.astype(np.float64)
-    if recency == 0:
-        return old / (old + new)
-    j = np.arange(recency + 1, dtype=np.float64)[:, None]
-    return np.prod((old + j) / (old + new + j), axis=0)
 
+    def __init__(self, recency: int) -> None:
+        self.recency = int(recency)
+        self.t_ref = 1.0
 
-def effective_samples(counts: np.ndarray, alpha: float | None, recency: int) -> np.ndarray:
-    """How many equally weighted returns an estimate is worth: (sum w)^2 / sum w^2 of its weights.
-
-    For weights growing like i**recency that is about counts (2 recency + 1) / (recency + 1)**2; a constant
-    step size alpha never gets past (2 - alpha) / alpha.
-    """
-    counts = counts.astype(np.float64)
-    if alpha is None:
-        return counts * (2 * recency + 1) / (recency + 1) ** 2
-    return np.minimum(counts, (2.0 - alpha) / alpha)
+    def weight(self, episodes_seen: int, weight_tables: list[np.ndarray]) -> float:
+        """The current weight; rescales `weight_tables` in place (and t_ref) before it could overflow."""
+        if self.recency == 0:
+            return 1.0
+        weight = (max(episodes_seen, 1) / self.t_ref) ** self.recency
+        if weight > _MAX_WEIGHT:
+            for table in weight_tables:
+                table /= weight
+            self.t_ref = float(max(episodes_seen, 1))
+            weight = 1.0
+        return weight
 
 
 def accumulate(
     table: np.ndarray,
+    weights: np.ndarray,
     counts: np.ndarray,
     keys: np.ndarray,
     returns: np.ndarray,
     alpha: float | None,
-    recency: int,
-    table_sq: np.ndarray | None = None,
+    weight: float = 1.0,
 ) -> np.ndarray:
-    """Average `returns` into the flat `table` at `keys`, in place; `counts` (flat) grows. Returns the keys touched.
+    """Average `returns` into the flat `table` at `keys`, in place, and return the keys touched.
 
-    alpha None: (recency-weighted) sample averages; a float: constant step size, (1 - alpha)**m for m returns.
-    `table_sq`, if given, averages the squared returns the same way (for the spread of each estimate).
+    alpha None: weighted averages; every return of this batch weighs `weight`, `weights` (flat, float64) holds
+    each entry's total weight so far (with weight 1 throughout, that is the sample average, 1/n step sizes).
+    alpha a float: constant step size, (1 - alpha)**m for m returns. `counts` always grows by the returns seen.
     All returns of a batch are accumulated at once with bincount: no Python loop over episodes or steps.
     """
     if keys.size == 0:
@@ -54,21 +56,17 @@ def accumulate(
         touched = np.flatnonzero(n_new)
         n_new = n_new[touched]
         sums = np.bincount(keys, weights=returns, minlength=table.size)[touched]
-        if table_sq is not None:
-            squares = np.bincount(keys, weights=returns * returns, minlength=table.size)[touched]
     else:
         touched, inverse, n_new = np.unique(keys, return_inverse=True, return_counts=True)
         sums = np.bincount(inverse, weights=returns, minlength=touched.size)
-        if table_sq is not None:
-            squares = np.bincount(inverse, weights=returns * returns, minlength=touched.size)
     mean = sums / n_new
-    old_counts = counts[touched]
     if alpha is None:
-        keep = retained_weight(old_counts, n_new, recency)
+        old = weights[touched]
+        total = old + weight * n_new
+        keep = old / total
+        weights[touched] = total
     else:
         keep = (1.0 - alpha) ** n_new
     table[touched] = keep * table[touched] + (1.0 - keep) * mean
-    if table_sq is not None:
-        table_sq[touched] = keep * table_sq[touched] + (1.0 - keep) * (squares / n_new)
-    counts[touched] = old_counts + n_new
+    counts[touched] += n_new
     return touched

@@ -21,6 +21,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_mc.common.averaging import RecencyClock
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.exploring_starts import ExploringStarts
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
@@ -163,6 +164,8 @@ class TabularMonteCarlo(BaseAlgorithm):
         if getattr(self, "observation_space", None) is not None:
             check_tabular_spaces(self.observation_space, self.action_space)
         self._n_updates = 0
+        self._episodes_seen = 0
+        self._clock: RecencyClock | None = None
         self._last_update_changes = 0
         self._log: EpisodeLog | None = None
         self._at_start: np.ndarray | None = None
@@ -179,6 +182,8 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._log = None
         self._at_start = None
         self._truncation_key = "TimeLimit.truncated"
+        if getattr(self, "_clock", None) is None:
+            self._clock = RecencyClock(getattr(self, "recency", 0))
         self.set_random_seed(self.seed)
 
     def set_random_seed(self, seed: int | None = None) -> None:
@@ -350,6 +355,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             if success is not None:
                 self.ep_success_buffer.append(success)
         self._episode_num += finished.size
+        self._episodes_seen += finished.size
         self._log.end(finished, truncated)
         if self._log.n_pending >= self._episodes_per_update:
             self._flush()
@@ -371,6 +377,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                 stacklevel=3,
             )
         self._log.end(envs, np.ones(envs.size, dtype=bool))
+        self._episodes_seen += envs.size
         self._flush()
 
     def _learn_from(self, batch: EpisodeBatch, truncated: np.ndarray) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_mc.common.averaging import accumulate, effective_samples
+from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.exploring_starts import make_with_exploring_starts
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
@@ -58,19 +58,15 @@ class MonteCarloControl(TabularMonteCarlo):
     :param first_visit: average the return of the first visit of each state-action pair per episode
         (False: every visit)
     :param alpha: None for (recency-weighted) sample averages, or a constant step size in (0, 1]
-    :param recency: with alpha=None, the i-th return of a pair weighs i (i+1) ... (i+recency-1), the step size
-        (1 + recency) / (n + recency). 0 is the plain sample average (1/n). The default 3 forgets the returns of
-        the early, bad policies of generalised policy iteration quickly (their weight falls like (n0/n)**4)
-        while the noise still averages out (about 2.3x the variance of a plain mean): it is what lets the
-        4x3 world reach its optimal policy in tens of thousands of episodes instead of hundreds of thousands.
+    :param recency: with alpha=None, a return weighs t**recency, t = the number of episodes the algorithm has seen
+        when it arrives; 0 is the plain sample average (step size 1/n). The default 1 lets the returns of the early,
+        bad policies of generalised policy iteration fade as training goes on (by time, so also for actions that
+        are no longer greedy and get few new returns) at the price of a third more variance than a plain mean:
+        it is what lets the 4x3 world reach its optimal policy in about 18,000 episodes instead of 230,000
     :param epsilon: probability of a uniformly random action at every step (on-policy epsilon-soft control),
         a float in [0, 1] or an SB3 schedule (callable of progress_remaining); 0 means greedy behaviour
     :param switch_margin: the greedy action of a state changes only when another action's value exceeds it by
         more than this; 0 is the plain greedy policy (ties keep the current action, else the lowest index)
-    :param switch_confidence: z >= 0: the switch also needs the gain to exceed z standard errors of the difference
-        of the two estimates (from the spread of their returns). It damps flips on noise between near-tied
-        actions, but it can also hold a wrong policy in place for long, since the better action is then only
-        sampled by exploration; 0 (the default) is the plain greedy policy
     :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
     :param max_episode_steps: the longest stretch of an episode that is kept: an episode still running after
         this many steps (an env without a time limit and a greedy policy that loops) is learnt from as
@@ -97,10 +93,9 @@ class MonteCarloControl(TabularMonteCarlo):
         exploring_starts: bool = True,
         first_visit: bool = True,
         alpha: float | None = None,
-        recency: int = 3,
+        recency: int = 1,
         epsilon: float | Callable[[float], float] = 0.0,
         switch_margin: float = 0.0,
-        switch_confidence: float = 0.0,
         learn_from_truncated: bool = True,
         max_episode_steps: int | None = 10_000,
         episodes_per_update: int | None = None,
@@ -115,7 +110,6 @@ class MonteCarloControl(TabularMonteCarlo):
         self.alpha, self.recency = check_averaging(alpha, recency)
         self.epsilon = _check_epsilon(epsilon)
         self.switch_margin = check_non_negative("switch_margin", switch_margin)
-        self.switch_confidence = check_non_negative("switch_confidence", switch_confidence)
         self.exploring_starts = check_flag("exploring_starts", exploring_starts)
         self.exploration_rate = self.epsilon(1.0) if callable(self.epsilon) else self.epsilon
         check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
@@ -155,9 +149,8 @@ class MonteCarloControl(TabularMonteCarlo):
         self._q = self.policy.q_values
         self._n = self.policy.counts
         self._greedy = self.policy.greedy
-        self._q_sq = self.policy.q_sq_values
+        self._w_flat = self.policy.weights.reshape(-1)
         self._q_flat = self._q.reshape(-1)
-        self._q_sq_flat = self._q_sq.reshape(-1)
         self._n_flat = self._n.reshape(-1)
 
     def set_parameters(self, *args: Any, **kwargs: Any) -> None:
@@ -223,9 +216,8 @@ class MonteCarloControl(TabularMonteCarlo):
         returns = discounted_returns(batch.rewards, self.gamma)
         keys = batch.states * self.n_actions + batch.actions
         mask = first_visit_mask(keys, batch.valid) if self.first_visit else batch.valid
-        touched = accumulate(
-            self._q_flat, self._n_flat, keys[mask], returns[mask], self.alpha, self.recency, self._q_sq_flat
-        )
+        weight = self._clock.weight(self._episodes_seen, [self._w_flat])
+        touched = accumulate(self._q_flat, self._w_flat, self._n_flat, keys[mask], returns[mask], self.alpha, weight)
         self._improve(np.unique(touched // self.n_actions))
 
     def _improve(self, states: np.ndarray) -> None:
@@ -233,12 +225,7 @@ class MonteCarloControl(TabularMonteCarlo):
         current = self._greedy[states]
         best = q.argmax(axis=1)
         rows = np.arange(states.size)
-        threshold = self.switch_margin
-        if self.switch_confidence > 0.0:
-            variance = np.maximum(self._q_sq[states] - q * q, 0.0)
-            se2 = variance / np.maximum(effective_samples(self._n[states], self.alpha, self.recency), 1.0)
-            threshold = threshold + self.switch_confidence * np.sqrt(se2[rows, best] + se2[rows, current])
-        switch = q[rows, best] - q[rows, current] > threshold
+        switch = q[rows, best] - q[rows, current] > self.switch_margin
         self._greedy[states[switch]] = best[switch]
         self._last_update_changes = int(switch.sum())
 

@@ -15,8 +15,7 @@ from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 class TabularPolicy(BasePolicy):
     """A Q table (n_states x n_actions, float64), visit counts and the greedy action of every state.
 
-    Beside Q it keeps the same average of the squared returns, from which the algorithm knows how
-    uncertain each Q value still is.
+    Beside the counts it keeps the total weight of the returns averaged into each entry (see `recency`).
 
     All three are registered buffers, so they travel in the policy's `state_dict`: SB3's `save`/`load`,
     `get_parameters`/`set_parameters` and `policy.save` carry them. The tables stay on the CPU and are
@@ -50,7 +49,7 @@ class TabularPolicy(BasePolicy):
         self.epsilon = float(epsilon)
         self.q_init = float(q_init)
         self.register_buffer("q_table", th.full((self.n_states, self.n_actions), self.q_init, dtype=th.float64))
-        self.register_buffer("q_sq_table", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
+        self.register_buffer("weight_table", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
         self.register_buffer("visit_counts", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
         self.register_buffer("greedy_actions", th.zeros(self.n_states, dtype=th.int64))
         self._rng = np.random.default_rng()
@@ -61,8 +60,8 @@ class TabularPolicy(BasePolicy):
         return self.q_table.numpy()
 
     @property
-    def q_sq_values(self) -> np.ndarray:
-        return self.q_sq_table.numpy()
+    def weights(self) -> np.ndarray:
+        return self.weight_table.numpy()
 
     @property
     def counts(self) -> np.ndarray:

@@ -42,8 +42,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
         is made with random starts (the grid worlds' option or `ExploringStarts`). Actions always come from
         the evaluated policy.
     :param alpha: None for sample averages, or a constant step size in (0, 1]
-    :param recency: with alpha=None, weigh the n-th return like n**recency; 0 (the default) is the plain sample
-        average, right for a fixed policy whose returns do not change over time
+    :param recency: with alpha=None, a return weighs t**recency, t = episodes seen when it arrives; 0 (the default)
+        is the plain sample average, right for a fixed policy whose returns do not change over time
     :param deterministic: passed to `predict` of an SB3 model being evaluated
     :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
     :param max_episode_steps: an episode still running after this many steps is learnt from as truncated
@@ -136,6 +136,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
 
     def _bind_tables(self) -> None:
         self._v = self.policy.values
+        self._w = self.policy.weights
         self._n = self.policy.counts
 
     def set_parameters(self, *args: Any, **kwargs: Any) -> None:
@@ -212,7 +213,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
     def _train(self, batch: EpisodeBatch) -> None:
         returns = discounted_returns(batch.rewards, self.gamma)
         mask = first_visit_mask(batch.states, batch.valid) if self.first_visit else batch.valid
-        accumulate(self._v, self._n, batch.states[mask], returns[mask], self.alpha, self.recency)
+        weight = self._clock.weight(self._episodes_seen, [self._w])
+        accumulate(self._v, self._w, self._n, batch.states[mask], returns[mask], self.alpha, weight)
 
     def _record_train_stats(self) -> None:
         self.logger.record("train/states_visited", int(np.count_nonzero(self._n)))

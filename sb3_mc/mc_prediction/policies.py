@@ -29,11 +29,16 @@ class ValueTablePolicy(BasePolicy):
         self.indexer = StateIndexer(observation_space)
         self.n_states = self.indexer.n_states
         self.register_buffer("value_table", th.zeros(self.n_states, dtype=th.float64))
+        self.register_buffer("weight_table", th.zeros(self.n_states, dtype=th.float64))
         self.register_buffer("visit_counts", th.zeros(self.n_states, dtype=th.int64))
 
     @property
     def values(self) -> np.ndarray:
         return self.value_table.numpy()
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self.weight_table.numpy()
 
     @property
     def counts(self) -> np.ndarray:
