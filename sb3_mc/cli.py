@@ -359,6 +359,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--stochastic", action="store_true", help="sample the epsilon-soft policy")
     evaluate.set_defaults(func=cmd_evaluate)
+
+    from sb3_mc.compare.cli import add_parser as add_compare_parser
+
+    add_compare_parser(sub)
     return parser
 
 

@@ -1,0 +1,23 @@
+"""`sb3-mc compare`: MonteCarloControl against SB3's PPO and DQN on tabular envs, over seeds, in parallel.
+
+- `one_hot`: `OneHotObservation`, the wrapper that gives PPO and DQN one-hot observations;
+- `runs`: the defaults (`DEFAULT_CONFIG`), one (algorithm, seed) run and its checkpoint metrics;
+- `backends`: running the runs in this process, a local process pool or Ray;
+- `report`: runs.csv, curves.png and summary.md;
+- `cli`: the `compare` subcommand (`add_parser`, `run_compare_command`); `python -m sb3_mc.compare` too.
+"""
+
+from sb3_mc.compare.one_hot import OneHotEncoder, OneHotObservation, one_hot_space
+from sb3_mc.compare.runs import ALGOS, COLUMNS, DEFAULT_CONFIG, RunResult, RunSpec, run_one
+
+__all__ = [
+    "ALGOS",
+    "COLUMNS",
+    "DEFAULT_CONFIG",
+    "OneHotEncoder",
+    "OneHotObservation",
+    "RunResult",
+    "RunSpec",
+    "one_hot_space",
+    "run_one",
+]

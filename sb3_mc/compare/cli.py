@@ -1,0 +1,348 @@
+"""`sb3-mc compare`: MonteCarloControl against PPO and DQN on a tabular env, over seeds, in parallel.
+
+    sb3-mc compare --env GridWorld4x3-v0 --algos mc ppo dqn --seeds 3 --timesteps 200000 --out runs/compare
+
+`add_parser(subparsers)` adds the subcommand to an argparse parser (`func=run_compare_command`);
+`python -m sb3_mc.compare ...` runs the same command on its own.
+
+The defaults are `sb3_mc.compare.runs.DEFAULT_CONFIG`; a `--config` YAML file updates them key by key:
+
+    gamma: 1.0                 # one discount for every algorithm and for the DP optimum (default 0.999)
+    mc:
+      n_envs: 64               # envs per run (mc 16, ppo 4, dqn 1)
+      recency: 0               # any MonteCarloControl argument
+    ppo:
+      learning_rate: lin_3e-4  # "lin_<x>": a linear schedule from x to 0
+      ent_coef: null           # null: drop the default, SB3's own applies
+      policy_kwargs: {net_arch: [32], activation_fn: relu}
+    dqn:
+      reward_scale: 1.0        # training rewards times this (ppo and dqn)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from sb3_mc.compare.runs import ALGOS, DEFAULT_CONFIG, RunResult, RunSpec, merge_config
+
+__all__ = ["add_arguments", "add_parser", "build_parser", "load_config", "main", "run_compare_command"]
+
+DESCRIPTION = """\
+Train every (algorithm, seed) pair with Stable-Baselines3 on one tabular env and compare them: mc is
+MonteCarloControl with exploring starts, ppo and dqn use MlpPolicy on one-hot observations. At every
+checkpoint the greedy policy is scored exactly against the dynamic-programming optimum (envs with a model)
+and by evaluate_policy. OUT gets runs.csv, curves.png and summary.md."""
+
+CONFIG_HELP = (
+    "YAML file updating the defaults: top-level `gamma` (all algorithms, default "
+    f"{DEFAULT_CONFIG['gamma']}) and one section per algorithm (mc, ppo, dqn) with `n_envs`, `reward_scale` "
+    '(training rewards times this) and constructor arguments; "lin_<x>" is a linear schedule from x to 0; '
+    "null removes a default"
+)
+
+FORBIDDEN_KEYS = {
+    "gamma": "gamma is shared by all algorithms: set it at the top level of the config",
+    "seed": "seeds come from --seeds",
+    "env": "the env comes from --env",
+    "policy": "the policy is fixed (TabularPolicy for mc, MlpPolicy for ppo and dqn)",
+    "device": "runs are on the CPU",
+    "verbose": "runs are silent",
+}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The options of `compare` (used by the sb3-mc subcommand and by `python -m sb3_mc.compare`)."""
+    parser.add_argument("--env", required=True, help="a tabular env id (GridWorld4x3-v0, FrozenLake-v1, Blackjack-v1)")
+    parser.add_argument(
+        "--algos", nargs="+", default=list(ALGOS), metavar="ALGO", help=f"algorithms among {', '.join(ALGOS)}"
+    )
+    parser.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..N-1 for every algorithm (3)")
+    parser.add_argument("--timesteps", type=_positive_int, required=True, help="env steps per run")
+    parser.add_argument(
+        "--eval-every", type=_positive_int, default=None, metavar="K", help="checkpoint every K env steps (T/20)"
+    )
+    parser.add_argument("--eval-episodes", type=_positive_int, default=100, metavar="E", help="episodes per checkpoint")
+    parser.add_argument(
+        "--workers", type=_positive_int, default=None, help="parallel runs (min(cores, runs); 1 runs in this process)"
+    )
+    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="local processes or Ray tasks")
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
+    parser.add_argument("--config", default=None, metavar="FILE", help=CONFIG_HELP)
+    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="JSON object of env kwargs")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (runs.csv, curves.png, summary.md)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the `compare` subcommand to an argparse subparsers object; its `func` is `run_compare_command`."""
+    parser = subparsers.add_parser(
+        "compare",
+        help="compare mc, ppo and dqn over seeds (CSV, curves, summary)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_arguments(parser)
+    parser.set_defaults(func=run_compare_command)
+    return parser
+
+
+def build_parser(prog: str = "python -m sb3_mc.compare") -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=prog, description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    add_arguments(parser)
+    parser.set_defaults(func=run_compare_command, command="compare")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m sb3_mc.compare`: `sb3-mc compare` with the command line's error handling."""
+    from sb3_mc.cli import main as sb3_mc_main
+
+    return sb3_mc_main(["compare", *(sys.argv[1:] if argv is None else argv)])
+
+
+# -------------------------------------------------------------------------------------------- config
+def load_config(path: str | None) -> dict[str, Any]:
+    """The YAML config file as a dict ({} without a file), checked for shape; CliError when it is wrong."""
+    from sb3_mc.cli import CliError
+
+    if path is None:
+        return {}
+    file = Path(path)
+    if not file.is_file():
+        raise CliError(f"--config: no such file: {path}")
+    try:
+        import yaml
+    except ImportError:
+        raise CliError("--config needs PyYAML: pip install pyyaml") from None
+    try:
+        data = yaml.safe_load(file.read_text())
+    except yaml.YAMLError as error:
+        detail = str(error).replace("\n", " ")
+        raise CliError(f"--config {path} is not valid YAML: {detail}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise CliError(f"--config {path} must be a mapping (gamma, mc, ppo, dqn), got {type(data).__name__}")
+    unknown = sorted(str(k) for k in data if k not in ("gamma", *ALGOS))
+    if unknown:
+        raise CliError(f"--config {path}: unknown keys {unknown}; allowed: gamma, {', '.join(ALGOS)}")
+    return data
+
+
+def check_config(config: dict[str, Any], algos: list[str]) -> float:
+    """Validate the merged config (the parts the parent process can check); return gamma."""
+    from sb3_mc.cli import CliError
+
+    try:
+        gamma = float(config["gamma"])
+    except (TypeError, ValueError):
+        raise CliError(f"config gamma must be a number in (0, 1], got {config['gamma']!r}") from None
+    if not 0.0 < gamma <= 1.0:
+        raise CliError(f"config gamma must be in (0, 1], got {config['gamma']!r}")
+    for algo in ALGOS:
+        section = config.get(algo)
+        if not isinstance(section, dict):
+            raise CliError(f"config section {algo!r} must be a mapping of settings, got {section!r}")
+        if algo not in algos:
+            continue
+        for key, reason in FORBIDDEN_KEYS.items():
+            if key in section:
+                raise CliError(f"config {algo}.{key} is not allowed: {reason}")
+        n_envs = section.get("n_envs", 1)
+        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+            raise CliError(f"config {algo}.n_envs must be a positive integer, got {n_envs!r}")
+        scale = section.get("reward_scale", 1.0)
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
+            raise CliError(f"config {algo}.reward_scale must be a positive number, got {scale!r}")
+        if algo == "mc" and "reward_scale" in section and scale != 1.0:
+            raise CliError("config mc.reward_scale is not supported (Monte Carlo averages the true returns)")
+    return gamma
+
+
+def used_config(config: dict[str, Any], algos: list[str]) -> dict[str, Any]:
+    """The part of the config the comparison uses, for the summary."""
+    return {"gamma": config["gamma"], **{algo: config[algo] for algo in algos}}
+
+
+# ------------------------------------------------------------------------------------------- command
+def _check_algos(algos: list[str]) -> list[str]:
+    from sb3_mc.cli import CliError
+
+    chosen: list[str] = []
+    for algo in algos:
+        name = algo.lower()
+        if name not in ALGOS:
+            raise CliError(f"unknown algorithm {algo!r}: choose from {', '.join(ALGOS)}")
+        if name not in chosen:
+            chosen.append(name)
+    return chosen
+
+
+def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episodes: int):
+    """The parent's evaluator: checks that the env is tabular and gives the optimum for the summary."""
+    import warnings
+
+    from sb3_mc.cli import CliError
+    from sb3_mc.compare.runs import Evaluator
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return Evaluator(env_id, env_kwargs, gamma, eval_episodes, eval_seed=0)
+    except (TypeError, ValueError) as error:
+        raise CliError(f"cannot compare on {env_id}: {error}") from None
+
+
+def run_compare_command(args: argparse.Namespace) -> int:
+    """Run the comparison described by parsed `compare` arguments; 0 if every run finished, 1 if some failed.
+
+    Raises sb3_mc.cli.CliError for bad input (unknown algorithm or env, a non-tabular env, a bad config).
+    """
+    from sb3_mc.cli import CliError, check_env_id, parse_env_kwargs
+    from sb3_mc.compare import backends, report
+
+    algos = _check_algos(list(args.algos))
+    check_env_id(args.env)
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    config = merge_config(load_config(args.config))
+    gamma = check_config(config, algos)
+    if args.backend == "ray":
+        backends.import_ray()
+    if args.ray_address and args.backend != "ray":
+        raise CliError("--ray-address needs --backend ray")
+    timesteps = int(args.timesteps)
+    eval_every = int(args.eval_every) if args.eval_every else max(1, timesteps // 20)
+    evaluator = _evaluator(args.env, env_kwargs, gamma, args.eval_episodes)
+    has_model = evaluator.has_model
+    optimal_value = float(evaluator.optimal_value) if has_model else None
+    evaluator.close()
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise CliError(f"cannot create --out {args.out}: {error}") from None
+    seeds = list(range(args.seeds))
+    specs = [
+        RunSpec(
+            algo=algo,
+            seed=seed,
+            env_id=args.env,
+            env_kwargs=env_kwargs,
+            timesteps=timesteps,
+            eval_every=eval_every,
+            eval_episodes=int(args.eval_episodes),
+            gamma=gamma,
+            settings=dict(config[algo]),
+        )
+        for algo in algos
+        for seed in seeds
+    ]
+    workers = args.workers
+    if args.backend == "local":
+        workers = min(workers or backends.default_workers(len(specs)), len(specs))
+    settings = report.Settings(
+        env_id=args.env,
+        env_kwargs=env_kwargs,
+        algos=algos,
+        seeds=seeds,
+        timesteps=timesteps,
+        eval_every=eval_every,
+        eval_episodes=int(args.eval_episodes),
+        backend=args.backend + (f" ({args.ray_address})" if args.ray_address else ""),
+        workers=workers,
+        config=used_config(config, algos),
+        config_file=args.config,
+        optimal_value=optimal_value,
+    )
+    where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "all cores"
+    print(
+        f"comparing {', '.join(algos)} on {args.env}: {len(specs)} run{'s' if len(specs) != 1 else ''} of "
+        f"{timesteps:,} steps "
+        f"({args.backend}, {where}) -> {out}",
+        file=sys.stderr,
+    )
+
+    writer = report.CsvWriter(out / "runs.csv", algos)
+    failures: list[RunResult] = []
+    progress = _progress(len(specs), disable=args.no_progress)
+
+    def on_result(result: RunResult) -> None:
+        if result.error is not None:
+            failures.append(result)
+            progress.write(f"{result.algo} seed {result.seed} failed: {result.error}", file=sys.stderr)
+        else:
+            writer.add(result.rows)
+        progress.set_postfix_str(f"{result.algo} seed {result.seed} {'failed' if result.error else 'done'}")
+        progress.update(1)
+
+    interrupted = False
+    try:
+        backends.run_all(specs, on_result, backend=args.backend, workers=workers, ray_address=args.ray_address)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        progress.close()
+        writer.finalize()
+    notes = []
+    if interrupted:
+        finished = len({(row["algo"], row["seed"]) for row in writer.rows})
+        notes.append(f"**Interrupted**: {finished} of {len(specs)} runs had finished; the others are missing.")
+    rows = writer.rows
+    try:
+        if rows:
+            report.save_curves(rows, algos, out / "curves.png", title=f"{args.env}", has_model=has_model)
+        else:
+            (out / "curves.png").unlink(missing_ok=True)
+            notes.append("No run finished, so there is no curves.png.")
+    except ImportError:
+        notes.append("curves.png was not written: it needs matplotlib (pip install 'sb3-mc[plots]').")
+    text = report.summary_markdown(settings, rows, failures, has_model=has_model, notes=notes)
+    (out / "summary.md").write_text(text)
+    print(text)
+    print(f"wrote {out / 'runs.csv'}, {out / 'curves.png'} and {out / 'summary.md'}", file=sys.stderr)
+    if interrupted:
+        raise KeyboardInterrupt
+    return 1 if failures else 0
+
+
+class _NoProgress:
+    def write(self, text: str, file: Any = None) -> None:
+        print(text, file=file or sys.stderr)
+
+    def set_postfix_str(self, text: str) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, disable: bool):
+    """A tqdm bar over the runs (or a stand-in without tqdm / with --no-progress)."""
+    if disable:
+        return _NoProgress()
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoProgress()
+    return tqdm(total=total, desc="runs", unit="run", file=sys.stderr, dynamic_ncols=True)

@@ -1,0 +1,360 @@
+"""The outputs of a comparison: `runs.csv` (tidy rows), `curves.png` and `summary.md`."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import statistics
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_mc.compare.runs import COLUMNS, RunResult
+
+__all__ = ["CsvWriter", "Settings", "algo_stats", "read_rows", "save_curves", "summary_markdown", "value_gap"]
+
+OPTIMAL_TOL = 1e-9  # a value gap below this counts as zero
+_INT_COLUMNS = {"seed", "timesteps"}
+_STR_COLUMNS = {"algo"}
+
+
+# ------------------------------------------------------------------------------------------- CSV
+def _format(value: Any) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def _parse(column: str, text: str) -> Any:
+    if column in _STR_COLUMNS:
+        return text
+    if column in _INT_COLUMNS:
+        return int(text)
+    return float(text) if text != "" else float("nan")
+
+
+class CsvWriter:
+    """Appends the rows of each finished run to `runs.csv` at once (header first), so an interrupted
+    comparison keeps what finished; `finalize` rewrites the file sorted by (algorithm, seed, timesteps)."""
+
+    def __init__(self, path: str | os.PathLike, algo_order: Sequence[str]) -> None:
+        self.path = Path(path)
+        self.algo_order = list(algo_order)
+        self.rows: list[dict[str, Any]] = []
+        self._write(self.path, [])
+
+    def _write(self, path: Path, rows: Iterable[dict[str, Any]], mode: str = "w") -> None:
+        with path.open(mode, newline="") as file:
+            writer = csv.writer(file)
+            if mode == "w":
+                writer.writerow(COLUMNS)
+            for row in rows:
+                writer.writerow([_format(row[column]) for column in COLUMNS])
+            file.flush()
+            os.fsync(file.fileno())
+
+    def add(self, rows: Sequence[dict[str, Any]]) -> None:
+        self.rows.extend(rows)
+        self._write(self.path, rows, mode="a")
+
+    def sort_key(self, row: dict[str, Any]) -> tuple:
+        algo = row["algo"]
+        rank = self.algo_order.index(algo) if algo in self.algo_order else len(self.algo_order)
+        return rank, algo, row["seed"], row["timesteps"]
+
+    def finalize(self) -> None:
+        self.rows.sort(key=self.sort_key)
+        temporary = self.path.with_suffix(".csv.tmp")
+        self._write(temporary, self.rows)
+        os.replace(temporary, self.path)
+
+
+def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The rows of a `runs.csv`, typed (empty cells are NaN)."""
+    with Path(path).open(newline="") as file:
+        return [{column: _parse(column, row[column]) for column in COLUMNS} for row in csv.DictReader(file)]
+
+
+# ------------------------------------------------------------------------------------------ stats
+def value_gap(row: dict[str, Any]) -> float:
+    """optimal_value - policy_value (NaN without a model; inf for a policy whose value is -inf)."""
+    return float(row["optimal_value"]) - float(row["policy_value"])
+
+
+def _runs(rows: Iterable[dict[str, Any]], algo: str) -> dict[int, list[dict[str, Any]]]:
+    runs: dict[int, list[dict[str, Any]]] = {}
+    for row in rows:
+        if row["algo"] == algo:
+            runs.setdefault(int(row["seed"]), []).append(row)
+    for run in runs.values():
+        run.sort(key=lambda r: r["timesteps"])
+    return runs
+
+
+@dataclass
+class AlgoStats:
+    """What the summary says about one algorithm (medians over the seeds that got there)."""
+
+    algo: str
+    runs: int
+    reached: int = 0
+    steps_to_optimal: float = float("nan")
+    seconds_to_optimal: float = float("nan")
+    zero_gap: int = 0
+    steps_to_zero_gap: float = float("nan")
+    final_gaps: list[float] = field(default_factory=list)
+    final_fractions: list[float] = field(default_factory=list)
+    final_returns: list[float] = field(default_factory=list)
+    seconds: list[float] = field(default_factory=list)
+
+
+def algo_stats(rows: Sequence[dict[str, Any]], algo: str) -> AlgoStats:
+    runs = _runs(rows, algo)
+    stats = AlgoStats(algo, runs=len(runs))
+    steps, seconds, zero_steps = [], [], []
+    for run in runs.values():
+        first = next((r for r in run if r["optimal_action_fraction"] >= 1.0 - 1e-12), None)
+        if first is not None:
+            steps.append(first["timesteps"])
+            seconds.append(first["wall_time_s"])
+        zero = next((r for r in run if value_gap(r) <= OPTIMAL_TOL), None)
+        if zero is not None:
+            zero_steps.append(zero["timesteps"])
+        last = run[-1]
+        stats.final_gaps.append(value_gap(last))
+        stats.final_fractions.append(float(last["optimal_action_fraction"]))
+        stats.final_returns.append(float(last["eval_return_mean"]))
+        stats.seconds.append(float(last["wall_time_s"]))
+    stats.reached, stats.zero_gap = len(steps), len(zero_steps)
+    if steps:
+        stats.steps_to_optimal = statistics.median(steps)
+        stats.seconds_to_optimal = statistics.median(seconds)
+    if zero_steps:
+        stats.steps_to_zero_gap = statistics.median(zero_steps)
+    return stats
+
+
+# ------------------------------------------------------------------------------------------ curves
+def _curve_arrays(runs: dict[int, list[dict[str, Any]]], metric) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean timesteps, mean wall time, metric matrix seeds x checkpoints), aligned by checkpoint index."""
+    length = min(len(run) for run in runs.values())
+    ordered = [runs[seed][:length] for seed in sorted(runs)]
+    steps = np.array([[r["timesteps"] for r in run] for run in ordered], dtype=float).mean(axis=0)
+    wall = np.array([[r["wall_time_s"] for r in run] for run in ordered], dtype=float).mean(axis=0)
+    values = np.array([[metric(r) for r in run] for run in ordered], dtype=float)
+    values[~np.isfinite(values)] = np.nan
+    return steps, wall, values
+
+
+def _band(axis: Any, x: np.ndarray, values: np.ndarray, colour: str, label: str) -> None:
+    """Mean over seeds (rows of `values`) as a line, min-max as a band."""
+    with np.errstate(all="ignore"):
+        mean = np.nanmean(values, axis=0)
+        low, high = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
+    axis.plot(x, mean, color=colour, marker="o", markersize=3, linewidth=1.6, label=label)
+    if values.shape[0] > 1:
+        axis.fill_between(x, low, high, color=colour, alpha=0.2, linewidth=0)
+
+
+def save_curves(
+    rows: Sequence[dict[str, Any]], algos: Sequence[str], path: str | os.PathLike, title: str, has_model: bool
+) -> Path:
+    """Value gap to the optimum (or the eval return, for envs without a model) against env steps and against
+    wall time (log scale), and for envs with a model the optimal-action share against env steps: the mean
+    over seeds as a line, the min-max over seeds as a band, one colour per algorithm."""
+    from matplotlib.figure import Figure
+
+    def clipped_gap(row: dict[str, Any]) -> float:
+        return max(value_gap(row), 0.0)  # -1e-16 is a rounding error, not a better-than-optimal policy
+
+    metric = clipped_gap if has_model else (lambda r: float(r["eval_return_mean"]))
+    ylabel = "value gap  V*(start) - V(start)  (symlog)" if has_model else "eval return (mean over the episodes)"
+    panels = 3 if has_model else 2
+    figure = Figure(figsize=(6 * panels, 4.8), layout="constrained")
+    axes = figure.subplots(1, panels)
+    axes[1].sharey(axes[0])
+    walls: list[np.ndarray] = []
+    highest = 0.0
+    for index, algo in enumerate(algos):
+        runs = _runs(rows, algo)
+        if not runs:
+            continue
+        colour = f"C{index}"
+        label = f"{algo} ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
+        steps, wall, values = _curve_arrays(runs, metric)
+        walls.append(wall)
+        if values.size and np.isfinite(values).any():
+            highest = max(highest, float(np.nanmax(values)))
+        _band(axes[0], steps, values, colour, label)
+        _band(axes[1], wall, values, colour, label)
+        if has_model:
+            _, _, fractions = _curve_arrays(runs, lambda r: float(r["optimal_action_fraction"]))
+            _band(axes[2], steps, fractions, colour, label)
+    axes[0].set_xlabel("env steps")
+    axes[0].set_ylabel(ylabel)
+    axes[1].set_xlabel("training wall time (s, log scale; checkpoint evaluation excluded)")
+    if walls and all(np.all(w > 0) for w in walls):
+        axes[1].set_xscale("log")
+    if has_model:
+        for axis in axes[:2]:
+            axis.set_yscale("symlog", linthresh=1e-3)
+            axis.set_ylim(0.0, max(2.0 * highest, 1e-2))
+            axis.axhline(0.0, color="black", linewidth=0.8)
+        axes[2].set_xlabel("env steps")
+        axes[2].set_ylabel("share of states taking an optimal action")
+        axes[2].set_ylim(-0.03, 1.03)
+    for axis in axes:
+        axis.grid(True, alpha=0.3)
+    axes[0].legend(loc="best")
+    figure.suptitle(f"{title}  (line: mean over seeds, band: min-max)")
+    path = Path(path)
+    figure.savefig(path, dpi=110)
+    return path
+
+
+# ----------------------------------------------------------------------------------------- summary
+@dataclass
+class Settings:
+    """The comparison's settings, for the summary."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    algos: list[str]
+    seeds: list[int]
+    timesteps: int
+    eval_every: int
+    eval_episodes: int
+    backend: str
+    workers: int | None
+    config: dict[str, Any]
+    config_file: str | None = None
+    optimal_value: float | None = None
+
+
+def _num(value: float, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if abs(value) < OPTIMAL_TOL:
+        value = 0.0  # no "-0.0000" for a gap of -1e-16
+    return f"{value:.{digits}f}"
+
+
+def _count(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:,.0f}"
+
+
+def _spread(values: list[float], digits: int = 4) -> str:
+    finite = [v for v in values if not math.isnan(v)]
+    if not finite:
+        return "n/a"
+    with np.errstate(all="ignore"):
+        mean = float(np.mean(finite))  # inf if a run ended with an infinitely bad policy (gamma = 1)
+    if len(finite) == 1:
+        return _num(mean, digits)
+    return f"{_num(mean, digits)} [{_num(min(finite), digits)}, {_num(max(finite), digits)}]"
+
+
+def _mean_sd(values: list[float]) -> str:
+    finite = [v for v in values if not math.isnan(v)]
+    if not finite:
+        return "n/a"
+    if len(finite) == 1:
+        return _num(finite[0])
+    return f"{_num(statistics.fmean(finite))} ± {_num(statistics.stdev(finite))}"
+
+
+def _yaml(config: dict[str, Any]) -> str:
+    try:
+        import yaml
+
+        return yaml.safe_dump(config, sort_keys=False, default_flow_style=False).rstrip()
+    except ImportError:  # pragma: no cover - pyyaml is a dependency
+        import json
+
+        return json.dumps(config, indent=2)
+
+
+def summary_markdown(
+    settings: Settings,
+    rows: Sequence[dict[str, Any]],
+    failures: Sequence[RunResult],
+    has_model: bool,
+    notes: Sequence[str] = (),
+) -> str:
+    """summary.md: per algorithm, steps and seconds to the optimal policy, final gap and return; settings; errors."""
+    n_seeds = len(settings.seeds)
+    lines = [f"# sb3-mc compare: {settings.env_id}", ""]
+    if has_model:
+        header = (
+            "| algo | runs finished | optimal policy reached | steps to optimal policy (median) "
+            "| seconds to optimal policy (median) | zero value gap reached | steps to zero gap (median) "
+            "| final value gap, mean [min, max] | final optimal-action share | final eval return, mean ± sd "
+            "| training seconds (median) |"
+        )
+        lines += [header, "|" + "---|" * header.count(" | ") + "---|"]
+    else:
+        header = "| algo | runs finished | final eval return, mean ± sd over seeds | training seconds (median) |"
+        lines += [header, "|---|---|---|---|"]
+    for algo in settings.algos:
+        stats = algo_stats(rows, algo)
+        seconds = _num(statistics.median(stats.seconds), 1) if stats.seconds else "n/a"
+        if has_model:
+            lines.append(
+                f"| {algo} | {stats.runs}/{n_seeds} | {stats.reached}/{n_seeds} | {_count(stats.steps_to_optimal)} "
+                f"| {_num(stats.seconds_to_optimal, 1)} | {stats.zero_gap}/{n_seeds} "
+                f"| {_count(stats.steps_to_zero_gap)} | {_spread(stats.final_gaps)} "
+                f"| {_spread(stats.final_fractions, 3)} | {_mean_sd(stats.final_returns)} | {seconds} |"
+            )
+        else:
+            lines.append(f"| {algo} | {stats.runs}/{n_seeds} | {_mean_sd(stats.final_returns)} | {seconds} |")
+    lines.append("")
+    if has_model:
+        lines += [
+            "*Optimal policy*: the first checkpoint where every reachable non-terminal state takes an optimal "
+            "action (ties within 1e-9 of max Q*). *Zero value gap*: the first checkpoint where the greedy policy's "
+            "exact value from the start equals the optimum (it may still differ in states it never visits). "
+            "Medians are over the seeds that got there. Final values are at the last checkpoint; seconds are "
+            "training time without checkpoint evaluation.",
+            "",
+        ]
+    else:
+        lines += [
+            "This env has no model (`unwrapped.P`), so there is no exact optimum: the comparison is the deterministic "
+            "greedy policy's mean return over the evaluation episodes.",
+            "",
+        ]
+    lines += ["## Settings", ""]
+    kwargs = settings.env_kwargs or {}
+    lines.append(f"- env: `{settings.env_id}`" + (f", kwargs `{kwargs}`" if kwargs else ""))
+    lines.append(f"- algorithms: {', '.join(settings.algos)}")
+    lines.append(f"- seeds: {', '.join(str(s) for s in settings.seeds)} ({n_seeds} per algorithm)")
+    lines.append(f"- timesteps per run: {settings.timesteps:,}; checkpoint every {settings.eval_every:,} env steps")
+    lines.append(
+        f"- evaluation: {settings.eval_episodes} deterministic episodes per checkpoint on a plain env "
+        "seeded with seed + 1000"
+    )
+    if settings.optimal_value is not None and not math.isnan(settings.optimal_value):
+        lines.append(f"- optimal value from the start (dynamic programming): {settings.optimal_value:.6f}")
+    workers = "" if settings.workers is None else f", {settings.workers} worker{'s' if settings.workers != 1 else ''}"
+    lines.append(f"- backend: {settings.backend}{workers}")
+    source = f" (defaults updated from `{settings.config_file}`)" if settings.config_file else " (defaults)"
+    lines += ["", f"Config{source}:", "", "```yaml", _yaml(settings.config), "```", ""]
+    for note in notes:
+        lines += [note, ""]
+    if failures:
+        lines += ["## Errors", ""]
+        for failure in sorted(failures, key=lambda f: (settings.algos.index(f.algo), f.seed)):
+            lines.append(f"- {failure.algo} seed {failure.seed}: {failure.error}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,270 @@
+"""`sb3-mc compare` (sb3_mc.compare): the one-hot wrapper, the metrics, the outputs, parallel runs, errors."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+import envs
+from sb3_mc.cli import CliError
+from sb3_mc.compare import COLUMNS, DEFAULT_CONFIG, OneHotEncoder, OneHotObservation, one_hot_space
+from sb3_mc.compare.cli import add_parser, build_parser, main, run_compare_command
+from sb3_mc.compare.report import CsvWriter, read_rows
+from sb3_mc.compare.runs import Evaluator, _resolve, merge_config
+from sb3_mc.dp import value_iteration
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+ENV = "GridWorld4x3-v0"
+# mc ppo dqn on the 4x3 world, 1 seed, 2,000 steps, a checkpoint every 1,000: 2 rows per run
+SMALL = ["--env", ENV, "--seeds", "1", "--timesteps", "2000", "--eval-every", "1000", "--eval-episodes", "10"]
+WALL = "wall_time_s"
+
+
+def compare(out: Path, *extra: str) -> int:
+    args = build_parser().parse_args([*extra, "--out", str(out), "--no-progress"])
+    return run_compare_command(args)
+
+
+def without_wall_time(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if k != WALL} for row in rows]
+
+
+def same_rows(a: list[dict], b: list[dict]) -> bool:
+    """Equal rows, NaN == NaN."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(without_wall_time(a), without_wall_time(b), strict=True):
+        for key in x:
+            u, v = x[key], y[key]
+            if isinstance(u, float) and math.isnan(u):
+                if not (isinstance(v, float) and math.isnan(v)):
+                    return False
+            elif u != v:
+                return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """The three algorithms, one seed each, on two worker processes."""
+    out = tmp_path_factory.mktemp("compare_small")
+    code = compare(out, *SMALL, "--algos", "mc", "ppo", "dqn", "--workers", "2")
+    return out, code
+
+
+# ----------------------------------------------------------------------------------------- one-hot
+def test_one_hot_discrete_tuple_and_multidiscrete():
+    assert one_hot_space(spaces.Discrete(5)) == spaces.Box(0.0, 1.0, (5,), np.float32)
+    env = OneHotObservation(gym.make(ENV))
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.shape == (12,) and env.observation_space.dtype == np.float32
+    assert obs.dtype == np.float32 and obs.sum() == 1.0 and obs[8] == 1.0  # the start (2, 0) is state 8
+    obs, *_ = env.step(0)
+    assert env.observation_space.contains(obs) and obs.sum() == 1.0
+
+    shifted = OneHotEncoder(spaces.Discrete(3, start=-1))
+    np.testing.assert_array_equal(shifted.encode(-1), [1, 0, 0])
+    np.testing.assert_array_equal(shifted.encode(1), [0, 0, 1])
+
+    blackjack = OneHotObservation(gym.make("Blackjack-v1"))
+    assert blackjack.observation_space.shape == (32 + 11 + 2,)
+    obs, _ = blackjack.reset(seed=0)
+    raw = blackjack.unwrapped._get_obs()
+    assert obs.sum() == 3.0 and obs[raw[0]] == 1 and obs[32 + raw[1]] == 1 and obs[43 + raw[2]] == 1
+
+    multi = OneHotEncoder(spaces.MultiDiscrete([2, 3]))
+    np.testing.assert_array_equal(multi.encode(np.array([1, 2])), [0, 1, 0, 0, 1])
+    with pytest.raises(ValueError, match="outside"):
+        multi.encode(np.array([2, 0]))
+    with pytest.raises(ValueError, match="one-hot"):
+        OneHotObservation(gym.make("CartPole-v1"))
+
+
+# ----------------------------------------------------------------------------------------- metrics
+def test_metrics_of_the_optimal_and_of_a_near_optimal_policy():
+    evaluator = Evaluator(ENV, {}, gamma=0.999, eval_episodes=10, eval_seed=0)
+    optimal = value_iteration(envs.GridWorldEnv(), gamma=0.999).policy
+    value, best, fraction = evaluator.model_metrics(optimal)
+    assert value == pytest.approx(best, abs=1e-12) and fraction == 1.0
+    assert best == pytest.approx((0.6997 + 0.04) / 0.999, abs=1e-4)  # from R&N: U = R + gamma V at the start
+    # (2, 2) UP instead of LEFT: a wrong action in a state the policy never visits from the start
+    off_path = optimal.copy()
+    off_path[10] = 0
+    value, best, fraction = evaluator.model_metrics(off_path)
+    assert value == pytest.approx(best, abs=1e-12) and fraction == pytest.approx(8 / 9)
+    # (2, 0) RIGHT: on the path, a real loss
+    on_path = optimal.copy()
+    on_path[8] = 1
+    value, best, fraction = evaluator.model_metrics(on_path)
+    assert value < best - 1e-3 and fraction == pytest.approx(8 / 9)
+    mean, std = evaluator.eval_returns(optimal)
+    assert (mean, std) == evaluator.eval_returns(optimal)  # seeded: the same episodes at every checkpoint
+    evaluator.close()
+
+    lake = Evaluator("FrozenLake-v1", {}, gamma=0.99, eval_episodes=5, eval_seed=0)
+    assert set(lake.states.tolist()) == {0, 1, 2, 3, 4, 6, 8, 9, 10, 13, 14}  # no holes (5, 7, 11, 12), no goal
+    # at gamma = 1 walking into a wall ties with the best action: the optimum is the DP policy, not argmax Q*
+    lake = Evaluator("FrozenLake-v1", {}, gamma=1.0, eval_episodes=5, eval_seed=0)
+    assert lake.optimal_value == pytest.approx(14 / 17)  # 0.8235, the known undiscounted success rate
+    value, best, _ = lake.model_metrics(lake.optimal_policy)
+    assert value == pytest.approx(best, abs=1e-12)
+    assert not Evaluator("Blackjack-v1", {}, gamma=1.0, eval_episodes=5, eval_seed=0).has_model
+
+
+def test_csv_rows_are_written_as_runs_finish(tmp_path):
+    writer = CsvWriter(tmp_path / "runs.csv", ["mc", "ppo"])
+    row = dict.fromkeys(COLUMNS, 0.5) | {"algo": "ppo", "seed": 1, "timesteps": 10, "policy_value": float("nan")}
+    writer.add([row])
+    on_disk = read_rows(tmp_path / "runs.csv")  # before finalize: already there
+    assert len(on_disk) == 1 and math.isnan(on_disk[0]["policy_value"])
+    writer.add([row | {"algo": "mc", "seed": 0}])
+    writer.finalize()
+    assert [r["algo"] for r in read_rows(tmp_path / "runs.csv")] == ["mc", "ppo"]
+
+
+def test_config_merges_key_by_key():
+    config = merge_config({"gamma": 1.0, "ppo": {"learning_rate": 1e-3, "ent_coef": None}})
+    assert config["gamma"] == 1.0 and config["ppo"]["learning_rate"] == 1e-3
+    assert "ent_coef" not in config["ppo"] and config["ppo"]["n_steps"] == DEFAULT_CONFIG["ppo"]["n_steps"]
+    assert DEFAULT_CONFIG["ppo"]["ent_coef"] == 0.01  # the defaults are not modified
+    schedule = _resolve("lin_1e-3")
+    assert schedule(1.0) == pytest.approx(1e-3) and schedule(0.25) == pytest.approx(2.5e-4)
+    assert _resolve("auto") == "auto"
+
+
+# ------------------------------------------------------------------------------ the small comparison
+def test_csv_schema_and_row_count(small_run):
+    out, code = small_run
+    assert code == 0
+    with (out / "runs.csv").open(newline="") as file:
+        header = next(csv.reader(file))
+    assert tuple(header) == COLUMNS
+    rows = read_rows(out / "runs.csv")
+    assert len(rows) == 2 * 3  # 2 checkpoints x 3 runs
+    for algo in ("mc", "ppo", "dqn"):
+        steps = [r["timesteps"] for r in rows if r["algo"] == algo]
+        assert len(steps) == 2 and 1000 <= steps[0] < 2000 <= steps[1]  # ppo ends its rollout: 2048
+
+
+def test_values_are_in_range(small_run):
+    out, _ = small_run
+    for row in read_rows(out / "runs.csv"):
+        assert row["policy_value"] <= row["optimal_value"] + 1e-9
+        assert row["optimal_value"] == pytest.approx(0.7404, abs=1e-4)
+        assert 0.0 <= row["optimal_action_fraction"] <= 1.0
+        assert row[WALL] >= 0.0 and row["eval_return_std"] >= 0.0
+        assert -40.0 - 1e-9 <= row["eval_return_mean"] <= 1.0  # 1000 steps of -0.04 at worst
+
+
+def test_curves_png_and_summary(small_run):
+    out, _ = small_run
+    png = (out / "curves.png").read_bytes()
+    assert png[:8] == PNG_SIGNATURE and len(png) > 10_000
+    summary = (out / "summary.md").read_text()
+    for algo in ("mc", "ppo", "dqn"):
+        assert f"| {algo} |" in summary
+    assert ENV in summary and "2,000" in summary and "gamma: 0.999" in summary and "Errors" not in summary
+
+
+def test_reproducible_across_processes_and_in_process(small_run, tmp_path):
+    out, _ = small_run
+    first = read_rows(out / "runs.csv")
+    assert compare(tmp_path / "again", *SMALL, "--algos", "mc", "ppo", "dqn", "--workers", "1") == 0
+    second = read_rows(tmp_path / "again" / "runs.csv")
+    assert same_rows(first, second)
+
+
+def test_a_crashing_run_is_reported_and_the_others_kept(tmp_path, capsys):
+    config = tmp_path / "bad.yaml"
+    config.write_text("ppo:\n  n_steps: 0\n")
+    out = tmp_path / "out"
+    args = ["--env", ENV, "--algos", "mc", "ppo", "--seeds", "2", "--timesteps", "1000", "--eval-every", "500"]
+    code = compare(out, *args, "--eval-episodes", "5", "--workers", "1", "--config", str(config))
+    assert code == 1
+    rows = read_rows(out / "runs.csv")
+    assert len(rows) == 2 * 2 and {r["algo"] for r in rows} == {"mc"}
+    summary = (out / "summary.md").read_text()
+    errors = summary.split("## Errors", 1)[1]
+    assert "ppo seed 0:" in errors and "ppo seed 1:" in errors and "n_steps" in errors
+    assert "## Errors" in capsys.readouterr().out  # the summary is printed too
+
+
+def test_model_less_env_leaves_the_value_columns_empty(tmp_path):
+    out = tmp_path / "bj"
+    args = ["--env", "Blackjack-v1", "--algos", "mc", "--seeds", "1", "--timesteps", "400", "--eval-every", "200"]
+    assert compare(out, *args, "--eval-episodes", "10", "--workers", "1") == 0
+    with (out / "runs.csv").open(newline="") as file:
+        raw = list(csv.DictReader(file))
+    assert len(raw) == 2
+    for row in raw:
+        assert row["policy_value"] == row["optimal_value"] == row["optimal_action_fraction"] == ""
+        assert -1.0 <= float(row["eval_return_mean"]) <= 1.0
+    assert (out / "curves.png").read_bytes()[:8] == PNG_SIGNATURE
+    assert "no model" in (out / "summary.md").read_text()
+
+
+# ------------------------------------------------------------------------------------------ bad input
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--env", ENV, "--algos", "mc", "sarsa"], "unknown algorithm 'sarsa'"),
+        (["--env", "CartPole-v1", "--algos", "mc"], "cannot compare on CartPole-v1"),
+        (["--env", "NoSuchEnv-v0"], "unknown env id"),
+        (["--env", ENV, "--env-kwargs", "[1]"], "JSON object"),
+    ],
+)
+def test_bad_input_raises_cli_error(argv, message, tmp_path):
+    with pytest.raises(CliError, match=message):
+        compare(tmp_path, *argv, "--timesteps", "100")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("sarsa: {}\n", "unknown keys"),
+        ("gamma: 2\n", "gamma must be in"),
+        ("ppo:\n  gamma: 0.9\n", "top level"),
+        ("dqn:\n  n_envs: 0\n", "n_envs"),
+        ("- 1\n", "must be a mapping"),
+        ("ppo: [\n", "not valid YAML"),
+    ],
+)
+def test_bad_config_raises_cli_error(text, message, tmp_path):
+    config = tmp_path / "config.yaml"
+    config.write_text(text)
+    with pytest.raises(CliError, match=message):
+        compare(tmp_path / "out", "--env", ENV, "--timesteps", "100", "--config", str(config))
+
+
+def test_main_prints_one_line_and_add_parser_wires_the_subcommand(capsys, tmp_path):
+    assert main(["--env", "CartPole-v1", "--timesteps", "10", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sb3-mc compare: error: cannot compare on CartPole-v1")
+
+    parser = argparse.ArgumentParser(prog="sb3-mc")
+    add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["compare", "--env", ENV, "--timesteps", "10", "--out", "x", "--algos", "mc"])
+    assert args.func is run_compare_command and args.algos == ["mc"] and args.backend == "local"
+
+
+# ----------------------------------------------------------------------------------------------- Ray
+@pytest.mark.ray
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed: pip install 'sb3-mc[ray]'")
+def test_ray_backend_with_a_local_ray(tmp_path):
+    out = tmp_path / "ray"
+    args = ["--env", ENV, "--algos", "mc", "--seeds", "2", "--timesteps", "500", "--eval-every", "250"]
+    assert compare(out, *args, "--eval-episodes", "5", "--backend", "ray", "--workers", "1") == 0
+    rows = read_rows(out / "runs.csv")
+    assert len(rows) == 2 * 2 and {r["seed"] for r in rows} == {0, 1}
+    local = tmp_path / "local"
+    assert compare(local, *args, "--eval-episodes", "5", "--workers", "1") == 0
+    assert same_rows(rows, read_rows(local / "runs.csv"))
+    assert "backend: ray" in (out / "summary.md").read_text()
