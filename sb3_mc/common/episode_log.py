@@ -74,6 +74,13 @@ class EpisodeLog:
         """Length of the longest running episode."""
         return self.t - int(self.start.min())
 
+    def may_have_reached(self, limit: int) -> bool:
+        """Whether a running episode is `limit` steps long (cheap: most steps only compare two integers)."""
+        if self.t - self._oldest < limit:
+            return False
+        self._oldest = self._true_oldest()
+        return self.longest() >= limit
+
     def _grow(self) -> None:
         new_capacity = self.capacity * 2
         live = np.arange(self._oldest, self.t)

@@ -324,10 +324,8 @@ class TabularMonteCarlo(BaseAlgorithm):
             log.append(states, actions, rewards)
             if dones.any():
                 self._finish(dones.nonzero()[0], infos)
-            if limit is not None and log.t - log._oldest >= limit:
-                log._oldest = log._true_oldest()
-                if log.longest() >= limit:
-                    self._cut_long_episodes(limit)
+            if limit is not None and log.may_have_reached(limit):
+                self._cut_long_episodes(limit)
             self._at_start = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
             self._last_obs = new_obs
             self._last_episode_starts = self._at_start
