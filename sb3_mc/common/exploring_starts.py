@@ -106,6 +106,11 @@ class ExploringStarts(gym.Wrapper):
         return sum_hand(base.player), base.dealer[0], int(usable_ace(base.player))
 
 
+def make_env(env_id: str, exploring_starts: bool = False, **kwargs: Any) -> gym.Env:
+    """`gym.make(env_id, **kwargs)`, with random start states when `exploring_starts` (see below)."""
+    return make_with_exploring_starts(env_id, **kwargs) if exploring_starts else gym.make(env_id, **kwargs)
+
+
 def make_with_exploring_starts(env_id: str, **kwargs: Any) -> gym.Env:
     """`gym.make(env_id)` with random starts: the grid worlds' own `exploring_starts=True`, else the wrapper.
 

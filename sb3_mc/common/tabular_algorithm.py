@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_mc.common.averaging import RecencyClock
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
-from sb3_mc.common.exploring_starts import ExploringStarts
+from sb3_mc.common.exploring_starts import ExploringStarts, make_env
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
@@ -110,7 +110,8 @@ class TabularMonteCarlo(BaseAlgorithm):
     """Base of the tabular Monte Carlo algorithms (not used directly).
 
     Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and
-    `_train(batch, truncated)`, which learns from a batch of finished episodes.
+    `_train(batch, truncated)`, which learns from a batch of finished episodes. An env id is made here,
+    with random start states when `exploring_starts` is set.
     """
 
     def __init__(
@@ -122,6 +123,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         learn_from_truncated: bool = True,
         max_episode_steps: int | None = 10_000,
         episodes_per_update: int | None = None,
+        exploring_starts: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -140,9 +142,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                 "id or a VecEnv"
             )
         if isinstance(env, str):
-            import gymnasium as gym
-
-            env = gym.make(env)
+            env = make_env(env, exploring_starts=exploring_starts)
         _check_env_spaces(env)
         self.episodes_per_update = None if episodes_per_update is None else int(episodes_per_update)
         self.first_visit = bool(first_visit)
@@ -240,18 +240,13 @@ class TabularMonteCarlo(BaseAlgorithm):
     @classmethod
     def _env_for_load(cls, path: Any, env_id: str) -> Any:
         """Make the env of an id for `load`, with random starts if the saved model used exploring starts."""
-        import gymnasium as gym
         from stable_baselines3.common.save_util import load_from_zip_file
-
-        from sb3_mc.common.exploring_starts import make_with_exploring_starts
 
         try:
             data, _, _ = load_from_zip_file(path, load_data=True)
         except Exception:  # an unreadable file is reported by load() itself
             data = None
-        if data and data.get("exploring_starts"):
-            return make_with_exploring_starts(env_id)
-        return gym.make(env_id)
+        return make_env(env_id, exploring_starts=bool(data and data.get("exploring_starts")))
 
     # ------------------------------------------------------------------------------------ learning
     def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:

@@ -209,7 +209,7 @@ def make_training_env(spec: RunSpec):
     from stable_baselines3.common.env_util import make_vec_env
 
     import envs  # noqa: F401  (registers the grid worlds)
-    from sb3_mc.common.exploring_starts import make_with_exploring_starts
+    from sb3_mc.common.exploring_starts import make_env
     from sb3_mc.compare.one_hot import OneHotObservation
 
     env_id, env_kwargs = spec.env_id, dict(spec.env_kwargs)
@@ -222,7 +222,7 @@ def make_training_env(spec: RunSpec):
             return GridWorldVecEnv(spec.n_envs, seed=spec.seed, **kwargs)
 
         def make_mc() -> gym.Env:
-            return make_with_exploring_starts(env_id, **env_kwargs) if exploring else gym.make(env_id, **env_kwargs)
+            return make_env(env_id, exploring_starts=exploring, **env_kwargs)
 
         return make_vec_env(make_mc, n_envs=spec.n_envs, seed=spec.seed)
 

@@ -12,12 +12,10 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.exploring_starts import make_with_exploring_starts
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import (
     TabularMonteCarlo,
     check_averaging,
-    check_common_hyperparameters,
     check_flag,
     check_non_negative,
     check_unit_interval,
@@ -112,9 +110,6 @@ class MonteCarloControl(TabularMonteCarlo):
         self.switch_margin = check_non_negative("switch_margin", switch_margin)
         self.exploring_starts = check_flag("exploring_starts", exploring_starts)
         self.exploration_rate = self.epsilon(1.0) if callable(self.epsilon) else self.epsilon
-        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
-        if isinstance(env, str) and self.exploring_starts:
-            env = make_with_exploring_starts(env)
         super().__init__(
             policy=policy,
             env=env,
@@ -123,6 +118,7 @@ class MonteCarloControl(TabularMonteCarlo):
             learn_from_truncated=learn_from_truncated,
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
+            exploring_starts=self.exploring_starts,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,

@@ -12,16 +12,13 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.exploring_starts import make_with_exploring_starts
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import (
     TabularMonteCarlo,
     check_averaging,
-    check_common_hyperparameters,
     check_flag,
     env_randomizes_starts,
 )
-from sb3_mc.common.tabular_spaces import StateIndexer
 from sb3_mc.mc_prediction.policies import ValueTablePolicy
 
 TargetPolicy = np.ndarray | Callable[[Any], Any] | Any
@@ -91,9 +88,6 @@ class MonteCarloPrediction(TabularMonteCarlo):
         self.alpha, self.recency = check_averaging(alpha, recency)
         self.exploring_starts = check_flag("exploring_starts", exploring_starts)
         self.deterministic = bool(deterministic)
-        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
-        if isinstance(env, str) and self.exploring_starts:
-            env = make_with_exploring_starts(env)
         super().__init__(
             policy=ValueTablePolicy,
             env=env,
@@ -102,6 +96,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
             learn_from_truncated=learn_from_truncated,
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
+            exploring_starts=self.exploring_starts,
             policy_kwargs=None,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -111,7 +106,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
             _init_setup_model=_init_setup_model,
         )
         self._exploring_starts_warned = False
-        self._table = None if loading else self._check_target(self.target_policy)
+        self._table: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -120,7 +115,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
         if target is None or not isinstance(target, (np.ndarray, list, tuple)):
             return None
         table = np.asarray(target)
-        n_states = StateIndexer(self.observation_space).n_states
+        n_states = self.n_states
         n, start = int(self.action_space.n), int(self.action_space.start)
         if table.shape != (n_states,):
             raise ValueError(f"the policy array must hold one action per state, shape ({n_states},), got {table.shape}")
@@ -131,7 +126,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
     def _setup_model(self) -> None:
         self._setup_common()
         self.policy = self.policy_class(self.observation_space, self.action_space).to(self.device)
-        self._table = self._check_target(self.target_policy) if self.target_policy is not None else None
+        self._table = self._check_target(self.target_policy)
         self._bind_tables()
 
     def _bind_tables(self) -> None:
