@@ -51,7 +51,7 @@ def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: i
     """A VecEnv for training: the native GridWorldVecEnv for grid worlds, else a DummyVecEnv."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from sb3_mc.common.exploring_starts import make_with_exploring_starts
+    from sb3_mc.common.exploring_starts import make_env
     from sb3_mc.common.tabular_spaces import check_tabular_spaces
 
     try:
@@ -65,7 +65,7 @@ def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: i
         else:
 
             def make() -> gym.Env:
-                return make_with_exploring_starts(env_id, **env_kwargs) if exploring else gym.make(env_id, **env_kwargs)
+                return make_env(env_id, exploring_starts=exploring, **env_kwargs)
 
             probe = make()
             check_tabular_spaces(probe.observation_space, probe.action_space)
@@ -169,7 +169,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"training {type(model).__name__} on {args.env} ({args.n_envs} envs) for {args.timesteps:,} steps")
     model.learn(args.timesteps, progress_bar=not args.no_progress, log_interval=args.log_interval)
     print(f"{model.num_timesteps:,} steps, {model._episode_num:,} episodes\n")
-    print(describe(model, args.env, env_kwargs))
+    env = make_eval_env(args.env, env_kwargs)
+    print(describe(model, env, optimum(env, float(model.gamma))))
     if args.save:
         model.save(args.save)
         print(f"\nsaved to {Path(args.save).with_suffix('.zip') if not args.save.endswith('.zip') else args.save}")
@@ -184,25 +185,37 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def describe(model: Any, env_id: str, env_kwargs: dict[str, Any]) -> str:
-    """The model's policy and values as text, beside the dynamic-programming optimum where there is a model."""
-    from sb3_mc import text
+def learned_policy_and_values(model: Any) -> tuple[np.ndarray | None, np.ndarray]:
+    """A control model's greedy policy and the Q of it, NaN where never visited; a prediction model's V."""
+    if not hasattr(model, "greedy_policy"):
+        return None, model.values
+    policy = model.greedy_policy
+    values = model.q_table[np.arange(model.n_states), policy].astype(float)
+    values[model.visit_counts.sum(axis=1) == 0] = np.nan
+    return policy, values
+
+
+def optimum(env: gym.Env, gamma: float):
+    """The dynamic-programming solution, or None for an env without a model."""
     from sb3_mc.dp import value_iteration
 
-    env = make_eval_env(env_id, env_kwargs)
-    layout = text.grid_layout(env)
-    control = hasattr(model, "greedy_policy")
-    gamma = float(model.gamma)
-    if control:
-        policy = model.greedy_policy
-        values = model.q_table[np.arange(model.n_states), policy].astype(float)
-        values[model.visit_counts.sum(axis=1) == 0] = np.nan
-    else:
-        policy, values = None, model.values
     try:
-        solution = value_iteration(env, gamma=gamma)
+        return value_iteration(env, gamma=gamma)
     except (ValueError, RuntimeError):
-        solution = None
+        return None
+
+
+def _is_blackjack(indexer: Any) -> bool:
+    return indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2)
+
+
+def describe(model: Any, env: gym.Env, solution: Any) -> str:
+    """The model's policy and values as text, beside the dynamic-programming `solution` where there is one."""
+    from sb3_mc import text
+
+    layout = text.grid_layout(env)
+    gamma = float(model.gamma)
+    policy, values = learned_policy_and_values(model)
     lines = []
     if layout is not None:
         unknown = np.isnan(values)
@@ -231,12 +244,10 @@ def describe(model: Any, env_id: str, env_kwargs: dict[str, Any]) -> str:
             lines.append(f"\n{matches} of {free.size} free cells take the optimal action.")
         return "\n".join(lines)
     indexer = model.indexer
-    blackjack = indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2)
-    if blackjack and policy is not None and hasattr(text, "blackjack_policy_text"):
+    if _is_blackjack(indexer) and policy is not None:
         lines.append(text.blackjack_policy_text(policy))
         lines.append("")
-    if hasattr(text, "state_table"):
-        lines.append(text.state_table(indexer, values, policy, counts=_state_counts(model), max_rows=40))
+    lines.append(text.state_table(indexer, values, policy, counts=_state_counts(model), max_rows=40))
     if solution is not None and policy is not None:
         agree = float(np.mean(policy == solution.policy))
         lines.append(f"\ngreedy action equals the dynamic-programming optimum in {agree:.0%} of the states")
@@ -251,32 +262,23 @@ def _state_counts(model: Any) -> np.ndarray:
 
 def cmd_show(args: argparse.Namespace) -> int:
     model, env_id, env_kwargs = load_model(args.path)
+    env = make_eval_env(env_id, env_kwargs)
+    solution = optimum(env, float(model.gamma))
     print(f"{type(model).__name__} on {env_id}: {model.num_timesteps:,} steps, gamma={model.gamma:g}\n")
-    print(describe(model, env_id, env_kwargs))
+    print(describe(model, env, solution))
     if args.png:
-        path = save_png(model, env_id, env_kwargs, args.png)
+        path = save_png(model, env, solution, args.png, title=env_id)
         print(f"\npicture saved to {path}")
     return 0
 
 
-def save_png(model: Any, env_id: str, env_kwargs: dict[str, Any], png: str) -> str:
+def save_png(model: Any, env: gym.Env, solution: Any, png: str, title: str) -> str:
+    """The model as a picture: grid heatmaps (beside the optimum), Blackjack's policy panels, or V per state."""
     from sb3_mc import plots, text
-    from sb3_mc.dp import value_iteration
 
-    env = make_eval_env(env_id, env_kwargs)
     layout = text.grid_layout(env)
-    control = hasattr(model, "greedy_policy")
-    policy = model.greedy_policy if control else None
-    if control:
-        values = model.q_table[np.arange(model.n_states), policy].astype(float)
-        values[model.visit_counts.sum(axis=1) == 0] = np.nan
-    else:
-        values = model.values
+    policy, values = learned_policy_and_values(model)
     if layout is not None:
-        try:
-            solution = value_iteration(env, gamma=float(model.gamma))
-        except (ValueError, RuntimeError):
-            solution = None
         if solution is not None:
             return str(
                 plots.save_grid_comparison(
@@ -286,14 +288,13 @@ def save_png(model: Any, env_id: str, env_kwargs: dict[str, Any], png: str) -> s
                     solution.V,
                     solution.policy,
                     png,
-                    title=f"{type(model).__name__} on {env_id}",
+                    title=f"{type(model).__name__} on {title}",
                 )
             )
-        return str(plots.save_grid_heatmap(layout, values, policy, png, title=env_id))
-    indexer = model.indexer
-    if indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2) and policy is not None:
-        return str(plots.save_blackjack_policy(policy, png, values=values, title=env_id))
-    return str(plots.save_value_table_plot(values, png, title=env_id))
+        return str(plots.save_grid_heatmap(layout, values, policy, png, title=title))
+    if _is_blackjack(model.indexer) and policy is not None:
+        return str(plots.save_blackjack_policy(policy, png, values=values, title=title))
+    return str(plots.save_value_table_plot(values, png, title=title))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

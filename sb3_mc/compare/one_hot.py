@@ -15,6 +15,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_mc.common.tabular_spaces import StateIndexer
+
 __all__ = ["OneHotEncoder", "OneHotObservation", "one_hot_space"]
 
 
@@ -25,29 +27,14 @@ class OneHotEncoder:
     """
 
     def __init__(self, space: spaces.Space) -> None:
-        if isinstance(space, spaces.Discrete):
-            self.kind = "discrete"
-            sizes, starts = [int(space.n)], [int(space.start)]
-        elif isinstance(space, spaces.MultiDiscrete):
-            if space.nvec.ndim != 1:
-                raise ValueError(f"a MultiDiscrete observation space must be 1-D to one-hot encode it, got {space}")
-            self.kind = "multidiscrete"
-            sizes = [int(n) for n in space.nvec]
-            starts = [int(s) for s in np.broadcast_to(getattr(space, "start", 0), space.shape)]
-        elif isinstance(space, spaces.Tuple) and len(space.spaces) > 0:
-            if not all(isinstance(sub, spaces.Discrete) for sub in space.spaces):
-                raise ValueError(f"only a Tuple of Discrete spaces can be one-hot encoded, got {space}")
-            self.kind = "tuple"
-            sizes = [int(sub.n) for sub in space.spaces]
-            starts = [int(sub.start) for sub in space.spaces]
-        else:
-            raise ValueError(
-                f"cannot one-hot encode {space}: the observation space must be Discrete, a Tuple of Discrete "
-                "or a 1-D MultiDiscrete"
-            )
+        try:
+            indexer = StateIndexer(space)
+        except ValueError as error:
+            raise ValueError(f"cannot one-hot encode {space}: {error}") from None
+        self.kind = indexer.kind
         self.space = space
-        self.sizes = np.array(sizes, dtype=np.int64)
-        self.starts = np.array(starts, dtype=np.int64)
+        self.sizes = indexer.sizes
+        self.starts = indexer.starts
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(np.int64)
         self.size = int(self.sizes.sum())
         self.observation_space = spaces.Box(low=0.0, high=1.0, shape=(self.size,), dtype=np.float32)
