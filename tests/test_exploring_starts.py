@@ -85,24 +85,35 @@ def test_taxi_starts_only_with_the_passenger_not_delivered():
         assert s in set(env.start_states.tolist())
 
 
-def test_blackjack_starts_cover_example_5_3_and_match_the_hands():
+def test_blackjack_starts_cover_every_hand_the_player_can_face():
+    # Not only Example 5.3's sums 12-21: the hands of 4-11 occur in Gymnasium's own deal, and a policy learnt
+    # without them would stick on 4 there.
     env = ExploringStarts(gym.make("Blackjack-v1"))
     env.reset(seed=0)
     base = env.unwrapped
     seen = Counter()
-    for _ in range(4000):
+    n = 28_000
+    for _ in range(n):
         obs, _ = env.reset()
-        player_sum, dealer_card, ace = obs
         assert obs == (sum_hand(base.player), base.dealer[0], usable_ace(base.player))
         assert obs == base._get_obs()
         assert len(base.dealer) == 2
+        assert sorted(base.player) != [1, 10]  # never a natural: hands reached in play are not naturals
         seen[obs] += 1
-    assert {o[0] for o in seen} == set(range(12, 22))
-    assert {o[1] for o in seen} == set(range(1, 11))
-    assert {o[2] for o in seen} == {0, 1}
-    assert len(seen) == 200  # every (sum, dealer card, ace) combination
+    hands = {(t, d, a) for t in range(4, 22) for d in range(1, 11) for a in (0, 1) if a == 0 or t >= 12}
+    assert set(seen) == hands  # hard 4-21 and soft 12-21 against every dealer card: 280 states
+    expected = n / len(hands)  # 100 each; the binomial standard deviation is about 10
+    assert all(abs(c - expected) < 50 for c in seen.values())
     _, reward, terminated, _, _ = env.step(0)  # stick ends the hand
     assert terminated and reward in (-1.0, 0.0, 1.0)
+
+
+def test_blackjack_example_5_3_starts_through_start_states():
+    book = [(t, d, a) for t in range(12, 22) for d in range(1, 11) for a in (0, 1)]
+    env = ExploringStarts(gym.make("Blackjack-v1"), start_states=book)
+    assert {o[0] for o in sample_starts(env, 3000)} == set(range(12, 22))
+    with pytest.raises(ValueError, match="not states the agent can face"):
+        ExploringStarts(gym.make("Blackjack-v1"), start_states=[(3, 5, 0)])
 
 
 @pytest.mark.parametrize("env_id", ["FrozenLake-v1", "Blackjack-v1", "Taxi-v4", "GridWorld4x3-v0"])
@@ -114,12 +125,79 @@ def test_starts_are_reproducible_with_reset_seed(env_id):
     assert first != other
 
 
+class ForeignWalk(gym.Env):
+    """A 7-state walk written like a third-party env: no `P`, no `s`, its own state attribute, one start (3).
+
+    Action 1 moves right, 0 left; leaving at the right pays +1, at the left 0, and ends the episode.
+    """
+
+    def __init__(self) -> None:
+        self.observation_space = gym.spaces.Discrete(7)
+        self.action_space = gym.spaces.Discrete(2)
+        self.position = 3
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.position = 3
+        return self.position, {}
+
+    def step(self, action):
+        self.position += 1 if int(action) == 1 else -1
+        if self.position in (-1, 7):
+            return (0 if self.position < 0 else 6), float(self.position == 7), True, False, {}
+        return self.position, 0.0, False, False, {}
+
+
+def put_walk_at(env: gym.Env, obs: int) -> None:
+    env.unwrapped.position = int(obs)
+
+
 def test_unsupported_env_raises_listing_what_is_supported():
     with pytest.raises(ValueError) as info:
-        ExploringStarts(gym.make("CartPole-v1"))
+        ExploringStarts(ForeignWalk())
     message = str(info.value)
-    for name in ("FrozenLake", "CliffWalking", "Taxi", "Blackjack"):
+    for name in ("FrozenLake", "CliffWalking", "Taxi", "Blackjack", "set_state", "start_states"):
         assert name in message
+    with pytest.raises(ValueError, match="unsupported observation space"):
+        ExploringStarts(gym.make("CartPole-v1"))
+
+
+def test_any_env_with_a_state_setter():
+    env = ExploringStarts(ForeignWalk(), set_state=put_walk_at)
+    np.testing.assert_array_equal(env.start_states, np.arange(7))  # every observation by default
+    starts = Counter(sample_starts(env, 1400))
+    assert set(starts) == set(range(7)) and all(abs(c - 200) < 60 for c in starts.values())
+    for _ in range(20):
+        obs, _ = env.reset()
+        assert env.unwrapped.position == obs  # the env really is in the state it reports
+        nxt, *_ = env.step(1)
+        assert nxt == min(obs + 1, 6)
+    chosen = ExploringStarts(ForeignWalk(), set_state=put_walk_at, start_states=[1, 5])
+    assert set(sample_starts(chosen, 200)) == {1, 5}
+    assert chosen.reset(options={"start": 5})[0] == 5
+    with pytest.raises(ValueError, match="not one of this wrapper's start states"):
+        chosen.reset(options={"start": 2})
+
+
+def test_state_setter_starts_are_reproducible():
+    def starts(seed):
+        return sample_starts(ExploringStarts(ForeignWalk(), set_state=put_walk_at), 30, seed=seed)
+
+    assert starts(5) == starts(5) and starts(5) != starts(6)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"set_state": "position"}, "set_state must be a callable"),
+        ({"set_state": put_walk_at, "start_states": []}, "start_states is empty"),
+        ({"set_state": put_walk_at, "start_states": [9]}, "not an observation"),
+        ({"set_state": put_walk_at, "start_states": [1.5]}, "not an observation"),
+    ],
+)
+def test_bad_state_setter_arguments_raise(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ExploringStarts(ForeignWalk(), **kwargs)
 
 
 @pytest.mark.parametrize("env_id, start", [("FrozenLake-v1", 6), ("CliffWalking-v1", 13), ("Taxi-v4", 21)])
@@ -174,6 +252,16 @@ def test_make_with_exploring_starts():
     assert isinstance(lake, ExploringStarts)
     assert len(lake.unwrapped.P[0][1]) == 1  # the kwargs reached gym.make: moves are deterministic
     assert set(sample_starts(lake, 300)) == FROZEN_STARTS
-    cart = make_with_exploring_starts("CartPole-v1")  # unsupported: returned as made
+    cart = make_with_exploring_starts("CartPole-v1")  # not tabular: returned as made, the algorithm refuses it
     assert not isinstance(cart, ExploringStarts)
     assert cart.spec.id == "CartPole-v1"
+
+
+def test_make_with_exploring_starts_warns_when_it_cannot_randomise():
+    if "SB3MCForeignWalk-v0" not in gym.registry:
+        gym.register(id="SB3MCForeignWalk-v0", entry_point=ForeignWalk, max_episode_steps=50)
+    with pytest.warns(UserWarning, match="without random starts") as record:
+        env = make_with_exploring_starts("SB3MCForeignWalk-v0")
+    assert not isinstance(env, ExploringStarts)
+    message = str(record[0].message)
+    assert "set_state" in message and "epsilon" in message  # what the user can do about it

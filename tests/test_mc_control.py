@@ -61,6 +61,18 @@ def make_model(env, **kwargs) -> MonteCarloControl:
     return MonteCarloControl("TabularPolicy", env, **kwargs)
 
 
+def start_from_up(model: MonteCarloControl) -> MonteCarloControl:
+    """Greedy "UP everywhere", and untried actions ranked UP > RIGHT > DOWN > LEFT by their initial Q (no ties).
+
+    The random initial policy and the random tie breaks are replaced by a fixed order, so that the episodes
+    of the hand-worked tests below can be worked out by hand. The first return of a pair replaces its initial
+    value (sample averages), so the order only matters among actions never tried.
+    """
+    model.greedy_policy[:] = UP
+    model.q_table[:] = -1e-6 * np.arange(model.n_actions)
+    return model
+
+
 # ------------------------------------------------------------------------------ helper environments
 class SpaceEnv(gym.Env):
     """An env that only has spaces: one-step episodes with random observations."""
@@ -334,6 +346,7 @@ def test_blackjack_tuple_observations():
     batch = (np.array([14, 20, 12]), np.array([5, 10, 1]), np.array([0, 1, 0]))
     actions, state = model.predict(batch, deterministic=True)
     assert state is None and actions.shape == (3,)
+    model.greedy_policy[:] = 0
     model.greedy_policy[14 * 22 + 5 * 2 + 0] = 1
     assert int(model.predict((14, 5, 0), deterministic=True)[0]) == 1
     assert model.predict(batch, deterministic=True)[0].tolist() == [1, 0, 0]
@@ -427,7 +440,7 @@ def test_update_locals_gives_dones_new_obs_infos():
 def test_reset_num_timesteps_false_continues_the_running_episode():
     # The corridor loops on UP (every visit: 20 steps of (0, UP) make one 20-step episode) until the time limit.
     env = ResetCounter(corridor_env())
-    model = make_model(env, exploring_starts=False, first_visit=False, seed=0)
+    model = start_from_up(make_model(env, exploring_starts=False, first_visit=False, seed=0))
     model.learn(7)
     first_obs = model._last_obs.copy()
     model.learn(7, reset_num_timesteps=False)
@@ -581,8 +594,8 @@ def test_subproc_vec_env():
 
 def test_grid_world_vec_env():
     model = make_model(GridWorldVecEnv(16, exploring_starts=True), seed=0)
-    model.learn(1600)
-    assert model.num_timesteps == 1600
+    model.learn(16000)  # 1000 steps per env: the random initial policy loops until the time limit in some
+    assert model.num_timesteps == 16000
     assert (model.visit_counts[FREE_4X3].sum(axis=1) > 0).all()
     assert model.visit_counts[[3, 5, 7]].sum() == 0  # terminals and the obstacle are never decision states
 
@@ -706,9 +719,12 @@ def test_averages_continue_across_save_load(tmp_path):
     model._train(first)
     model.save(tmp_path / "mc.zip")
     loaded = MonteCarloControl.load(tmp_path / "mc.zip", env=GridWorldVecEnv(2))
-    loaded._train(second)
+    np.testing.assert_array_equal(loaded.greedy_policy, model.greedy_policy)
     reference = make_model(GridWorldVecEnv(2), seed=0)
     reference._train(first)
+    # generator states are not saved (as in SB3): give both the same one for the ties of the second batch
+    loaded._rng, reference._rng = np.random.default_rng(7), np.random.default_rng(7)
+    loaded._train(second)
     reference._train(second)
     assert np.array_equal(loaded.q_table, reference.q_table)
     assert np.array_equal(loaded.visit_counts, reference.visit_counts)
@@ -753,7 +769,7 @@ def test_train_first_visit_vs_every_visit_by_hand():
         lengths=np.array([3, 1]),
         envs=np.array([0, 1]),
     )
-    first = make_model(GridWorldVecEnv(2), gamma=0.5, first_visit=True)
+    first = start_from_up(make_model(GridWorldVecEnv(2), gamma=0.5, first_visit=True))
     first._train(batch)
     assert first.q_table[8, RIGHT] == 3.0 and first.visit_counts[8, RIGHT] == 1
     assert first.q_table[9, LEFT] == 4.0 and first.visit_counts[9, LEFT] == 1
@@ -763,7 +779,7 @@ def test_train_first_visit_vs_every_visit_by_hand():
     every._train(batch)
     assert every.q_table[8, RIGHT] == 3.5 and every.visit_counts[8, RIGHT] == 2
     assert every.q_table[9, LEFT] == 4.0 and every.visit_counts.sum() == 4
-    # policy improvement in the touched states: 8 -> RIGHT, 9 -> LEFT, 4 -> away from UP (lowest best index)
+    # policy improvement in the touched states: 8 -> RIGHT, 9 -> LEFT, 4 -> away from UP (to the best untried)
     assert first.greedy_policy[8] == RIGHT and first.greedy_policy[9] == LEFT and first.greedy_policy[4] == RIGHT
     assert first.greedy_policy[0] == UP  # untouched
 
@@ -797,24 +813,25 @@ def test_averaging_modes_by_hand(kwargs, expected):
 
 
 def test_switch_margin():
-    model = make_model(GridWorldVecEnv(1), switch_margin=1.0, recency=0)
+    model = start_from_up(make_model(GridWorldVecEnv(1), switch_margin=1.0, recency=0))
     model._train(one_step_batch(8, RIGHT, 0.5))
     assert model.greedy_policy[8] == UP  # 0.5 better than UP's 0, not by more than the margin
     model._train(one_step_batch(8, LEFT, 3.0))
     assert model.greedy_policy[8] == LEFT
-    plain = make_model(GridWorldVecEnv(1), switch_margin=0.0)
+    plain = start_from_up(make_model(GridWorldVecEnv(1), switch_margin=0.0))
     plain._train(one_step_batch(8, RIGHT, 0.5))
     assert plain.greedy_policy[8] == RIGHT
 
 
-# Episodes of the corridor with a 20-step limit, greedy from "UP everywhere", ties to the lowest index:
-#   1: (0, UP) x 20                 -> Q(0, UP) < 0, so 0 turns RIGHT
-#   2: (0, RIGHT), (1, UP) x 19     -> Q(0, RIGHT) = -5 < 0 = Q(0, DOWN): 0 turns DOWN; 1 turns RIGHT
+# Episodes of the corridor with a 20-step limit, greedy from "UP everywhere", untried actions in the order
+# UP > RIGHT > DOWN > LEFT (`start_from_up`):
+#   1: (0, UP) x 20                 -> Q(0, UP) = -5 < the untried: 0 turns RIGHT
+#   2: (0, RIGHT), (1, UP) x 19     -> Q(0, RIGHT) = -5: 0 turns DOWN; 1 turns RIGHT
 #   3: (0, DOWN) x 20               -> 0 turns LEFT
-#   4, 5: (0, LEFT) x 20            -> all four Q(0, .) equal: LEFT stays
-# All five are cut by the time limit: learn(100) is exactly these five episodes.
-FIRST_VISIT_COUNTS = {(0, UP): 1, (0, RIGHT): 1, (1, UP): 1, (0, DOWN): 1, (0, LEFT): 2}
-EVERY_VISIT_COUNTS = {(0, UP): 20, (0, RIGHT): 1, (1, UP): 19, (0, DOWN): 20, (0, LEFT): 40}
+#   4: (0, LEFT) x 20               -> all four Q(0, .) equal -5 (first visit): a tie, broken at random
+# All four are cut by the time limit: learn(80) is exactly these four episodes.
+FIRST_VISIT_COUNTS = {(0, UP): 1, (0, RIGHT): 1, (1, UP): 1, (0, DOWN): 1, (0, LEFT): 1}
+EVERY_VISIT_COUNTS = {(0, UP): 20, (0, RIGHT): 1, (1, UP): 19, (0, DOWN): 20, (0, LEFT): 20}
 
 
 def counts_as_dict(model: MonteCarloControl) -> dict:
@@ -825,10 +842,11 @@ def counts_as_dict(model: MonteCarloControl) -> dict:
 @pytest.mark.parametrize("first_visit", [True, False])
 def test_truncated_episodes_are_learnt_from(first_visit):
     env = corridor_env()
-    model = make_model(env, exploring_starts=False, first_visit=first_visit, episodes_per_update=1)
+    model = make_model(env, exploring_starts=False, first_visit=first_visit, episodes_per_update=1, seed=0)
+    start_from_up(model)
     assert model.learn_from_truncated is True  # the default
-    model.learn(100)
-    assert model._episode_num == 5
+    model.learn(80)
+    assert model._episode_num == 4
     assert counts_as_dict(model) == (FIRST_VISIT_COUNTS if first_visit else EVERY_VISIT_COUNTS)
     if first_visit:
         assert model.q_table[0].tolist() == [-5.0, -5.0, -5.0, -5.0]
@@ -836,15 +854,44 @@ def test_truncated_episodes_are_learnt_from(first_visit):
     else:
         assert model.q_table[0].tolist() == [-2.625, -5.0, -2.625, -2.625]
         assert model.q_table[1, UP] == pytest.approx(-2.5)
-    assert model.greedy_policy[:2].tolist() == [LEFT, RIGHT]
+        assert model.greedy_policy[0] in (UP, DOWN, LEFT)  # the three tied best
+    assert model.greedy_policy[1] == RIGHT
+
+
+def test_exact_ties_are_broken_at_random_and_reproducibly():
+    # After the four corridor episodes all of Q(0, .) tie at -5: the tie is redrawn at every update of state 0,
+    # from the algorithm's seeded generator.
+    def tie_breaks(seed: int) -> list[int]:
+        model = start_from_up(make_model(corridor_env(), exploring_starts=False, episodes_per_update=1, seed=seed))
+        model.learn(80)
+        picks = []
+        for _ in range(40):
+            model._train(one_step_batch(0, int(model.greedy_policy[0]), -5.0))  # keeps all four tied at -5
+            picks.append(int(model.greedy_policy[0]))
+        return picks
+
+    picks = tie_breaks(0)
+    assert set(picks) == {UP, RIGHT, DOWN, LEFT}  # every tied action gets its turn
+    assert tie_breaks(0) == picks  # the same seed breaks the ties alike
+    assert tie_breaks(1) != picks
+
+
+def test_initial_greedy_policy_is_random_and_seeded():
+    first = make_model(GridWorldVecEnv(1, rows=6, cols=6, terminals={(0, 5): 1.0}), seed=3).greedy_policy.copy()
+    again = make_model(GridWorldVecEnv(1, rows=6, cols=6, terminals={(0, 5): 1.0}), seed=3).greedy_policy
+    other = make_model(GridWorldVecEnv(1, rows=6, cols=6, terminals={(0, 5): 1.0}), seed=4).greedy_policy
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+    assert set(first.tolist()) == {UP, RIGHT, DOWN, LEFT}  # no action favoured before any return
 
 
 def test_truncated_episodes_are_ignored_when_asked():
     model = make_model(corridor_env(), exploring_starts=False, learn_from_truncated=False, episodes_per_update=1)
+    start_from_up(model)
     model.learn(100)
     assert model._episode_num == 5
     assert model.visit_counts.sum() == 0
-    assert not model.q_table.any()
+    assert not model.visit_counts.any()
     assert model.greedy_policy.tolist() == [UP, UP, UP]
 
 
@@ -859,7 +906,7 @@ def test_terminated_episodes_count_even_without_learning_from_truncated():
 
 def test_env_without_time_limit_does_not_hang():
     env = GridWorldEnv(**CORRIDOR)  # no TimeLimit: the greedy "UP" loops forever
-    model = make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50)
+    model = start_from_up(make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50))
     with pytest.warns(UserWarning, match="without ending") as record:
         model.learn(300)
     assert sum("without ending" in str(w.message) for w in record) == 1

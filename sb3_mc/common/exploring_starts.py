@@ -1,16 +1,35 @@
-"""`ExploringStarts`: a wrapper that starts every episode in a uniformly random non-terminal state."""
+"""`ExploringStarts`: a wrapper that starts every episode in a uniformly random state (Sutton & Barto 5.3).
+
+Exploring starts need every state the agent can face to be a possible start, so that a policy learnt with
+them is good wherever the env itself starts. The wrapper knows how to put three kinds of env in a state:
+
+- Gymnasium's toy-text envs and sb3-mc's grid worlds (a model `unwrapped.P` and a state `unwrapped.s`):
+  the states reachable from the env's own starts without the episode ending;
+- Blackjack-v1: every hand the player can hold (hard totals 4-21, soft totals 12-21) against every dealer
+  card 1-10, the dealer's hidden card dealt as usual;
+- any other env, given `set_state(env, observation)` that puts it in the state of an observation after a
+  reset, and `start_states` (the observations to start from; all of the observation space by default).
+"""
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from sb3_mc.common.start_check import fixed_start_message
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+
 SUPPORTED_ENVS = (
     "Gymnasium's toy-text envs with a model and a settable state (FrozenLake-v1, CliffWalking-v1, Taxi-v4, "
-    "and sb3-mc's grid worlds) and Blackjack-v1"
+    "and sb3-mc's grid worlds) and Blackjack-v1; any other tabular env given set_state=(env, observation) -> None "
+    "and start_states=[observations]"
 )
+
+SetState = Callable[[gym.Env, Any], Any]
 
 
 def _reachable_start_states(model: dict, initial: np.ndarray) -> np.ndarray:
@@ -33,77 +52,152 @@ def _reachable_start_states(model: dict, initial: np.ndarray) -> np.ndarray:
     return np.flatnonzero(seen)
 
 
+def blackjack_hands() -> list[tuple[int, int, int]]:
+    """Every (player sum, dealer card, usable ace) the player can face: hard 4-21 and soft 12-21, dealer 1-10."""
+    totals = [(t, 0) for t in range(4, 22)] + [(t, 1) for t in range(12, 22)]
+    return [(t, d, a) for t, a in totals for d in range(1, 11)]
+
+
+def _blackjack_cards(total: int, ace: int) -> list[int]:
+    """Cards that make a hand of this total (ace counted 11 if `ace`), so that later hits follow the rules.
+
+    A soft 21 is dealt as three cards (A, 5, 5), not as a natural: under Blackjack-v1's default `sab=True` a
+    natural pays by its own rule, which a hand reached in play never does.
+    """
+    if ace:
+        return [1, 5, 5] if total == 21 else [1, total - 11]
+    if total <= 11:
+        return [2, total - 2]
+    if total <= 20:
+        return [10, total - 10]
+    return [10, 9, 2]
+
+
+def _is_blackjack(base: gym.Env) -> bool:
+    from gymnasium.envs.toy_text.blackjack import BlackjackEnv
+
+    return isinstance(base, BlackjackEnv)
+
+
 class ExploringStarts(gym.Wrapper):
-    """Start every episode in a uniformly random non-terminal state (Sutton & Barto 5.3).
+    """Start every episode in a uniformly random state the agent can face (Sutton & Barto 5.3).
 
-    - Toy-text envs (`unwrapped.P` and `unwrapped.s`): a uniform choice among the states reachable from the
-      env's own start states without the episode ending; the env's state `s` is set to it.
-    - Blackjack-v1: as in Sutton & Barto's Example 5.3, a uniformly random player sum 12-21, dealer's
-      showing card 1-10 and usable ace; the dealer's hidden card is dealt as usual.
+    Randomness comes from the env's own generator, so `reset(seed=...)` makes the starts reproducible;
+    `reset(options={"start": observation})` starts in a given state. See the module docstring for the envs it
+    knows; for any other tabular env pass both of:
 
-    Randomness comes from the env's generator, so `reset(seed=...)` makes the starts reproducible.
-    `reset(options={"start": state})` still picks a given start on toy-text envs.
+    :param env: the env to wrap
+    :param set_state: `set_state(env, observation)`, called after the env's own reset, puts the env in the state
+        of that observation (it receives this wrapper's inner env; reach the base env with `env.unwrapped`)
+    :param start_states: the observations to start from, uniformly (default: the reachable non-terminal states
+        of a toy-text model, every Blackjack hand, or every observation of the space for a `set_state` env).
+        Leave out terminal states: an episode that starts in one would begin after it has ended.
     """
 
-    def __init__(self, env: gym.Env) -> None:
+    def __init__(
+        self, env: gym.Env, set_state: SetState | None = None, start_states: Iterable[Any] | None = None
+    ) -> None:
         super().__init__(env)
+        if set_state is not None and not callable(set_state):
+            raise ValueError(f"set_state must be a callable (env, observation) -> None, got {set_state!r}")
+        self.indexer = StateIndexer(env.observation_space)
         base = env.unwrapped
-        from gymnasium.envs.toy_text.blackjack import BlackjackEnv
-
-        if isinstance(base, BlackjackEnv):
+        self._set_state = set_state
+        if set_state is not None:
+            self.kind = "custom"
+            default = None
+        elif _is_blackjack(base):
             self.kind = "blackjack"
-            self.start_states = None
+            default = blackjack_hands()
         elif hasattr(base, "P") and isinstance(env.observation_space, gym.spaces.Discrete):
             self.kind = "toy_text"
             initial = getattr(base, "initial_state_distrib", None)
             if initial is None:
                 layout = getattr(base, "layout", None)
                 initial = np.zeros(env.observation_space.n)
-                initial[layout.start_states if layout is not None else 0] = 1.0
-            self.start_states = _reachable_start_states(base.P, np.asarray(initial))
+                initial[layout.start_state if layout is not None else 0] = 1.0
+            default = _reachable_start_states(base.P, np.asarray(initial)).tolist()
         else:
             raise ValueError(
-                f"ExploringStarts does not know how to start {base!r} in a random state; it supports "
-                f"{SUPPORTED_ENVS}. For other envs, randomise the start in the env's own reset()."
+                f"ExploringStarts does not know how to put {base!r} in a chosen state; it supports {SUPPORTED_ENVS}. "
+                "Pass set_state and start_states, or randomise the start in the env's own reset()."
             )
+        if start_states is None and default is None:
+            default = [self.indexer.observation(s) for s in range(self.indexer.n_states)]
+        chosen = default if start_states is None else list(start_states)
+        self._starts = self._check_starts(chosen, allowed=None if start_states is None else default)
+        self._start_index = {int(i): k for k, i in enumerate(self._start_ids.tolist())}
+
+    def _check_starts(self, starts: list[Any], allowed: list[Any] | None) -> list[Any]:
+        if not starts:
+            raise ValueError("start_states is empty: give at least one observation to start from")
+        ids = []
+        for obs in starts:
+            try:
+                index, batch = self.indexer.index(obs)
+            except ValueError as error:
+                raise ValueError(
+                    f"start state {obs!r} is not an observation of {self.observation_space}: {error}"
+                ) from None
+            if batch:
+                raise ValueError(f"start state {obs!r} must be one observation, not a batch")
+            ids.append(int(index[0]))
+        if allowed is not None:
+            allowed_ids = {int(self.indexer.index(o)[0][0]) for o in allowed}
+            bad = [o for o, i in zip(starts, ids, strict=True) if i not in allowed_ids]
+            if bad:
+                raise ValueError(
+                    f"start states {bad[:5]} are not states the agent can face in this env (non-terminal, reachable "
+                    f"from its own starts); allowed: {sorted(allowed, key=str)[:40]}"
+                )
+        self._start_ids = np.array(ids, dtype=np.int64)
+        return [self.indexer.observation(i) for i in ids]
+
+    @property
+    def start_states(self) -> np.ndarray:
+        """The state indices episodes start from (the observation's index in the space)."""
+        return self._start_ids
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         start = (options or {}).get("start")
-        if start is not None and self.kind == "toy_text":
-            valid = isinstance(start, (int, np.integer)) and not isinstance(start, (bool, np.bool_))
-            if not valid or int(start) not in set(self.start_states.tolist()):
-                raise ValueError(
-                    f"start state {start!r} is not a non-terminal state reachable from the env's starts; "
-                    f"allowed: {self.start_states.tolist()}"
-                )
+        if start is not None:
+            start = self._given_start(start)
             options = {k: v for k, v in options.items() if k != "start"} or None
         obs, info = self.env.reset(seed=seed, options=options)
         base = self.env.unwrapped
-        rng = base.np_random
+        if start is None:
+            start = self._starts[int(base.np_random.integers(len(self._starts)))]
         if self.kind == "toy_text":
-            state = int(start) if start is not None else int(rng.choice(self.start_states))
-            base.s = state
+            base.s = int(start)
             if hasattr(base, "lastaction"):
                 base.lastaction = None
-            return state, info
-        return self._deal_blackjack(base, rng), info
+            return int(start), info
+        if self.kind == "blackjack":
+            return self._deal_blackjack(base, start), info
+        result = self._set_state(self.env, start)
+        return (start if result is None else result), info
+
+    def _given_start(self, start: Any) -> Any:
+        bad_type = isinstance(start, (bool, np.bool_)) or isinstance(start, str)
+        try:
+            index = None if bad_type else int(self.indexer.index(start)[0][0])
+        except (ValueError, TypeError):
+            index = None
+        if index is None or index not in self._start_index:
+            raise ValueError(
+                f"start state {start!r} is not one of this wrapper's start states; allowed: "
+                f"{sorted(self._starts, key=str)[:40]}"
+            )
+        return self._starts[self._start_index[index]]
 
     @staticmethod
-    def _deal_blackjack(base: Any, rng: np.random.Generator) -> tuple[int, int, int]:
-        from gymnasium.envs.toy_text.blackjack import draw_card, sum_hand, usable_ace
+    def _deal_blackjack(base: Any, hand: tuple[int, int, int]) -> tuple[int, int, int]:
+        from gymnasium.envs.toy_text.blackjack import draw_card
 
-        player_sum = int(rng.integers(12, 22))
-        dealer_card = int(rng.integers(1, 11))
-        ace = bool(rng.integers(0, 2))
-        if ace:
-            hand = [1, player_sum - 11]
-        elif player_sum <= 20:
-            hand = [10, player_sum - 10]
-        else:
-            hand = [10, 9, 2]
-        base.player = hand
-        base.dealer = [dealer_card, draw_card(rng)]
-        return sum_hand(base.player), base.dealer[0], int(usable_ace(base.player))
+        total, dealer_card, ace = hand
+        base.player = _blackjack_cards(int(total), int(ace))
+        base.dealer = [int(dealer_card), draw_card(base.np_random)]
+        return base._get_obs()
 
 
 def make_env(env_id: str, exploring_starts: bool = False, **kwargs: Any) -> gym.Env:
@@ -111,19 +205,50 @@ def make_env(env_id: str, exploring_starts: bool = False, **kwargs: Any) -> gym.
     return make_with_exploring_starts(env_id, **kwargs) if exploring_starts else gym.make(env_id, **kwargs)
 
 
-def make_with_exploring_starts(env_id: str, **kwargs: Any) -> gym.Env:
+def is_grid_world_id(env_id: str) -> bool:
+    """Whether an id (also `module:Id`) names one of sb3-mc's grid worlds."""
+    from sb3_mc.common.env_ids import env_spec
+
+    entry = env_spec(env_id).entry_point
+    return isinstance(entry, str) and entry.startswith("envs.grid_world")
+
+
+def make_with_exploring_starts(env_id: str, warn: bool = True, **kwargs: Any) -> gym.Env:
     """`gym.make(env_id)` with random starts: the grid worlds' own `exploring_starts=True`, else the wrapper.
 
-    Envs the wrapper does not support (they may randomise their starts themselves) are returned as made.
+    An env the wrapper cannot put in a chosen state is returned as made, with a warning (unless `warn` is
+    False) that says how to randomise its starts.
     """
-    import envs  # noqa: F401  (registers the grid worlds)
-
-    spec = gym.spec(env_id)
-    entry = spec.entry_point if isinstance(spec.entry_point, str) else ""
-    if entry.startswith("envs.grid_world"):
+    if is_grid_world_id(env_id):
         return gym.make(env_id, **{"exploring_starts": True, **kwargs})
     env = gym.make(env_id, **kwargs)
     try:
+        check_tabular_spaces(env.observation_space, env.action_space)
+    except ValueError:
+        return env  # not a tabular env: the algorithm says so
+    try:
         return ExploringStarts(env)
     except ValueError:
+        if warn:
+            warnings.warn(
+                fixed_start_message(
+                    "exploring starts",
+                    f"{env_id} is made without random starts (sb3_mc.ExploringStarts cannot put it in a chosen "
+                    "state by itself)",
+                ),
+                UserWarning,
+                stacklevel=3,
+            )
         return env
+
+
+def starts_are_random(env: Any) -> bool:
+    """Whether an env made here starts in random states (wrapped, or a grid world with exploring starts)."""
+    if isinstance(env, gym.Env):
+        wrapped = env
+        while isinstance(wrapped, gym.Wrapper):
+            if isinstance(wrapped, ExploringStarts):
+                return True
+            wrapped = wrapped.env
+        return bool(getattr(env.unwrapped, "exploring_starts", False))
+    return False

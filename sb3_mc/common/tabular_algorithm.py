@@ -19,14 +19,19 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
-from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_mc.common.averaging import RecencyClock
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
-from sb3_mc.common.exploring_starts import ExploringStarts, make_env
-from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+from sb3_mc.common.exploring_starts import make_env, starts_are_random
+from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces, copy_observations, set_observation
+from sb3_mc.common.time_limits import check_max_episode_steps, episode_cut
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
+
+# Episodes gathered per update by default: as many as there are envs, at most 16 (one update per episode with a
+# single env, so that the first update does not wait for 16 long episodes of a looping initial policy).
+AUTO_EPISODES_PER_UPDATE = 16
 
 
 def check_unit_interval(name: str, value: float, low_open: bool, allow_zero: bool = False) -> float:
@@ -54,7 +59,7 @@ def check_common_hyperparameters(
     check_unit_interval("gamma", gamma, low_open=True)
     if not isinstance(first_visit, (bool, np.bool_)):
         raise ValueError(f"first_visit must be True (first-visit MC) or False (every-visit), got {first_visit!r}")
-    _positive_or_none("max_episode_steps", max_episode_steps)
+    check_max_episode_steps(max_episode_steps)
     _positive_or_none("episodes_per_update", episodes_per_update)
 
 
@@ -88,24 +93,6 @@ def _check_env_spaces(env: Any) -> None:
     check_tabular_spaces(env.observation_space, env.action_space)
 
 
-def env_randomizes_starts(env: VecEnv) -> bool | None:
-    """Whether the VecEnv's episodes start in random states: True, False, or None when it cannot tell."""
-    try:
-        if any(env.env_is_wrapped(ExploringStarts)):
-            return True
-    except (AttributeError, NotImplementedError):
-        pass
-    for attr in ("exploring_starts", "initial_state_distrib"):
-        try:
-            value = env.get_attr(attr, indices=[0])[0]
-        except (AttributeError, NotImplementedError):
-            continue
-        if attr == "exploring_starts":
-            return bool(value)
-        return bool(np.count_nonzero(np.asarray(value)) > 1)
-    return None
-
-
 class TabularMonteCarlo(BaseAlgorithm):
     """Base of the tabular Monte Carlo algorithms (not used directly).
 
@@ -121,7 +108,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         gamma: float = 1.0,
         first_visit: bool = True,
         learn_from_truncated: bool = True,
-        max_episode_steps: int | None = 10_000,
+        max_episode_steps: int | str | None = "auto",
         episodes_per_update: int | None = None,
         exploring_starts: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
@@ -141,13 +128,15 @@ class TabularMonteCarlo(BaseAlgorithm):
                 "env=None is only for loading (with _init_setup_model=False, as load() does): pass an env, an env "
                 "id or a VecEnv"
             )
+        starts_reported = False
         if isinstance(env, str):
             env = make_env(env, exploring_starts=exploring_starts)
+            starts_reported = bool(exploring_starts) and not starts_are_random(env)  # make_env has warned
         _check_env_spaces(env)
         self.episodes_per_update = None if episodes_per_update is None else int(episodes_per_update)
         self.first_visit = bool(first_visit)
         self.learn_from_truncated = bool(learn_from_truncated)
-        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.max_episode_steps = check_max_episode_steps(max_episode_steps)
         super().__init__(
             policy=policy,
             env=env,
@@ -170,6 +159,10 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._log: EpisodeLog | None = None
         self._at_start: np.ndarray | None = None
         self._long_episode_warned = False
+        self._episode_cut: int | None = None
+        self._can_reset_envs = True
+        self._start_watch: StartWatch | None = None
+        self._starts_checked = starts_reported
 
     # ------------------------------------------------------------------------------------- set-up
     def _setup_common(self) -> None:
@@ -201,6 +194,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             "_last_obs",
             "_block_u",
             "_block_a",
+            "_start_watch",
         ]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
@@ -258,6 +252,23 @@ class TabularMonteCarlo(BaseAlgorithm):
     def _on_learn_start(self) -> None:
         """Hook run once per `learn` call, after the env is ready."""
 
+    def _check_starts(self) -> None:
+        """With exploring starts, warn once if the env does not randomise its starts (said, or seen in play)."""
+        if not getattr(self, "exploring_starts", False) or self._starts_checked:
+            return
+        says = env_randomizes_starts(self.env)
+        if says is None:
+            if self._start_watch is None:
+                self._start_watch = StartWatch(type(self).__name__)
+            return
+        self._starts_checked = True
+        if says is False:
+            warnings.warn(
+                fixed_start_message(type(self).__name__, "this env always starts in the same state"),
+                UserWarning,
+                stacklevel=3,
+            )
+
     def learn(
         self: SelfTabular,
         total_timesteps: int,
@@ -292,10 +303,12 @@ class TabularMonteCarlo(BaseAlgorithm):
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         n_envs = self.env.num_envs
-        self._episodes_per_update = self.episodes_per_update or 16
+        self._episodes_per_update = self.episodes_per_update or min(AUTO_EPISODES_PER_UPDATE, n_envs)
         if env_was_reset or self._log is None or self._log.n_envs != n_envs:
             self._log = EpisodeLog(n_envs)
             self._at_start = np.ones(n_envs, dtype=bool)
+        self._episode_cut = episode_cut(self.max_episode_steps, self.env, self.n_states)
+        self._check_starts()
         self._on_learn_start()
         callback.on_training_start(locals(), globals())
         try:
@@ -308,10 +321,12 @@ class TabularMonteCarlo(BaseAlgorithm):
     def _run(self, total_timesteps: int, callback: BaseCallback, log_interval: int | None) -> None:
         env, log, indexer = self.env, self._log, self.indexer
         n_envs = env.num_envs
-        limit = self.max_episode_steps
+        limit = self._episode_cut
         next_log = (self._episode_num // log_interval + 1) * log_interval if log_interval else None
         while self.num_timesteps < total_timesteps:
             states = indexer.index_batch(self._last_obs)
+            if self._start_watch is not None and self._last_episode_starts.any():
+                self._watch_starts(states[self._last_episode_starts])
             actions = self._select_actions(states, self._at_start)
             env_actions = actions + self._action_start if self._action_start else actions
             new_obs, rewards, dones, infos = env.step(env_actions)
@@ -319,11 +334,13 @@ class TabularMonteCarlo(BaseAlgorithm):
             log.append(states, actions, rewards)
             if dones.any():
                 self._finish(dones.nonzero()[0], infos)
+            starts = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
+            self._last_episode_starts = starts
             if limit is not None and log.may_have_reached(limit):
-                self._cut_long_episodes(limit)
-            self._at_start = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
+                cut, new_obs = self._cut_long_episodes(limit, new_obs)
+                starts = starts | cut
+            self._at_start = starts
             self._last_obs = new_obs
-            self._last_episode_starts = self._at_start
             self._current_progress_remaining = 1.0 - self.num_timesteps / total_timesteps if total_timesteps else 0.0
             callback.update_locals(locals())
             if not callback.on_step():
@@ -332,6 +349,12 @@ class TabularMonteCarlo(BaseAlgorithm):
                 if self.logger.output_formats:
                     self.dump_logs()
                 next_log = (self._episode_num // log_interval + 1) * log_interval
+
+    def _watch_starts(self, states: np.ndarray) -> None:
+        self._start_watch.add(states)
+        if self._start_watch.done:
+            self._start_watch = None
+            self._starts_checked = True
 
     def _finish(self, finished: np.ndarray, infos: list[dict[str, Any]]) -> None:
         """Record the finished episodes' statistics; learn once enough of them are pending."""
@@ -358,20 +381,48 @@ class TabularMonteCarlo(BaseAlgorithm):
         if self._log is not None and self._log.n_pending:
             self._learn_from(*self._log.pop_pending())
 
-    def _cut_long_episodes(self, limit: int) -> None:
-        """Treat running episodes of `limit` steps as truncated there, so that nothing grows without bound."""
+    def _cut_long_episodes(self, limit: int, new_obs: Any) -> tuple[np.ndarray, Any]:
+        """Learn from running episodes of `limit` steps as truncated there, and start new episodes in their envs.
+
+        The envs are reset one by one where the VecEnv allows it (`env_method("reset")`: DummyVecEnv,
+        SubprocVecEnv), so that a start-randomising env starts anew; elsewhere the env goes on from where it is.
+        Either way the next step is an episode start for action selection (with exploring starts its action is
+        random), which breaks the loop of a deterministic greedy policy. Returns (mask of the envs cut, the
+        observations with the reset envs' first ones).
+        """
         envs = np.flatnonzero(self._log.lengths() >= limit)
         if not self._long_episode_warned:
             self._long_episode_warned = True
             warnings.warn(
-                f"an episode has run {limit} steps without ending (the env has no time limit, or the policy "
-                f"loops): {type(self).__name__} learns from it as from a truncated episode and goes on; wrap the "
-                "env in gymnasium.wrappers.TimeLimit, use epsilon > 0 or set max_episode_steps",
-                stacklevel=3,
+                f"{type(self).__name__}: an episode has run {limit} steps without ending (the env has no time limit "
+                "of its own and the policy loops): it is learnt from as an episode truncated there, and the env "
+                "starts a new one. This is expected early in training; to choose the cut, wrap the env in "
+                "gymnasium.wrappers.TimeLimit or set max_episode_steps",
+                UserWarning,
+                stacklevel=4,
             )
         self._log.end(envs, np.ones(envs.size, dtype=bool))
         self._episodes_seen += envs.size
         self._flush()
+        new_obs = self._reset_envs(envs, new_obs)
+        cut = np.zeros(self._log.n_envs, dtype=bool)
+        cut[envs] = True
+        return cut, new_obs
+
+    def _reset_envs(self, envs: np.ndarray, obs: Any) -> Any:
+        """Reset single envs of the VecEnv where it allows it; the observations with their new first ones."""
+        if not self._can_reset_envs:
+            return obs
+        try:
+            results = self.env.env_method("reset", indices=envs.tolist())
+        except (AttributeError, NotImplementedError, TypeError, ValueError):
+            self._can_reset_envs = False
+            return obs
+        obs = copy_observations(obs)
+        for i, result in zip(envs.tolist(), results, strict=True):
+            first = result[0] if isinstance(result, tuple) and len(result) == 2 else result
+            set_observation(obs, i, first)
+        return obs
 
     def _learn_from(self, batch: EpisodeBatch, truncated: np.ndarray) -> None:
         if not self.learn_from_truncated and truncated.any():

@@ -101,3 +101,19 @@ class StateIndexer:
         if self.kind == "tuple":
             return tuple(values)
         return np.array(values, dtype=self.space.dtype)
+
+
+def copy_observations(batch: Any) -> Any:
+    """A writable copy of a VecEnv's batch of observations (an array, or a tuple of arrays for Tuple spaces)."""
+    if isinstance(batch, tuple):
+        return tuple(np.array(part, copy=True) for part in batch)
+    return np.array(batch, copy=True)
+
+
+def set_observation(batch: Any, i: int, observation: Any) -> None:
+    """Put one env's observation into row `i` of a batch made by `copy_observations`."""
+    if isinstance(batch, tuple):
+        for part, value in zip(batch, observation, strict=True):
+            part[i] = value
+    else:
+        batch[i] = observation

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -12,6 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.common.greedy import greedy_update, random_actions
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import (
     TabularMonteCarlo,
@@ -19,7 +19,6 @@ from sb3_mc.common.tabular_algorithm import (
     check_flag,
     check_non_negative,
     check_unit_interval,
-    env_randomizes_starts,
 )
 from sb3_mc.mc_control.policies import TabularPolicy
 
@@ -64,13 +63,18 @@ class MonteCarloControl(TabularMonteCarlo):
     :param epsilon: probability of a uniformly random action at every step (on-policy epsilon-soft control),
         a float in [0, 1] or an SB3 schedule (callable of progress_remaining); 0 means greedy behaviour
     :param switch_margin: the greedy action of a state changes only when another action's value exceeds it by
-        more than this; 0 is the plain greedy policy (ties keep the current action, else the lowest index)
+        more than this; 0 is the plain greedy policy. Exact ties (actions never tried share `q_init`) are broken
+        at random at every update, with the algorithm's seeded generator, and before any return the greedy
+        action of every state is drawn at random
     :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
-    :param max_episode_steps: the longest stretch of an episode that is kept: an episode still running after
-        this many steps (an env without a time limit and a greedy policy that loops) is learnt from as
-        truncated there, with a warning, and goes on as a new stretch; None keeps everything
+    :param max_episode_steps: the longest an episode may run: an episode still running after this many steps is
+        learnt from as truncated there, and its env starts a new episode (reset where the VecEnv allows it).
+        "auto" (default): only in envs without a time limit of their own, after 2 steps per state (at least 100):
+        a greedy policy that loops in such an env would otherwise never end an episode, and Monte Carlo learns
+        only from episodes that end. None never cuts
     :param episodes_per_update: evaluate and improve once at least this many episodes have finished since the
-        last update; None means 16 (1 is the textbook's update after every episode)
+        last update; None means as many as there are envs, at most 16 (1 is the textbook's update after every
+        episode)
     :param policy_kwargs: extra arguments of the policy (`q_init`: initial Q value)
     :param stats_window_size: episodes averaged for the rollout/ logs
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
@@ -95,7 +99,7 @@ class MonteCarloControl(TabularMonteCarlo):
         epsilon: float | Callable[[float], float] = 0.0,
         switch_margin: float = 0.0,
         learn_from_truncated: bool = True,
-        max_episode_steps: int | None = 10_000,
+        max_episode_steps: int | str | None = "auto",
         episodes_per_update: int | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -127,7 +131,6 @@ class MonteCarloControl(TabularMonteCarlo):
             device=device,
             _init_setup_model=_init_setup_model,
         )
-        self._exploring_starts_warned = False
         if _init_setup_model:
             self._setup_model()
 
@@ -137,6 +140,7 @@ class MonteCarloControl(TabularMonteCarlo):
         self.policy = self.policy.to(self.device)
         self.policy.seed(self.seed)
         self.policy.epsilon = float(self.exploration_rate)
+        self.policy.greedy[:] = random_actions(self._rng, self.n_states, self.n_actions)
         self._bind_tables()
 
     def _bind_tables(self) -> None:
@@ -170,16 +174,6 @@ class MonteCarloControl(TabularMonteCarlo):
         return self.policy.greedy
 
     # ----------------------------------------------------------------------------------- learning
-    def _on_learn_start(self) -> None:
-        if self.exploring_starts and not self._exploring_starts_warned and env_randomizes_starts(self.env) is False:
-            self._exploring_starts_warned = True
-            warnings.warn(
-                "exploring_starts=True makes the first action of each episode random, but this env always starts "
-                "in the same state, so Q of the other states is learnt only where the policy leads; wrap the env "
-                "in sb3_mc.ExploringStarts (or use the grid world's exploring_starts=True), or set epsilon > 0",
-                stacklevel=3,
-            )
-
     _RANDOM_BLOCK = 256
 
     def _random_block(self, n_envs: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,12 +211,9 @@ class MonteCarloControl(TabularMonteCarlo):
         self._improve(np.unique(touched // self.n_actions))
 
     def _improve(self, states: np.ndarray) -> None:
-        q = self._q[states]
-        current = self._greedy[states]
-        best = q.argmax(axis=1)
-        rows = np.arange(states.size)
-        switch = q[rows, best] - q[rows, current] > self.switch_margin
-        self._greedy[states[switch]] = best[switch]
+        """Make the policy greedy in `states` (see `greedy_update`: exact ties are broken at random, seeded)."""
+        switch, new = greedy_update(self._q[states], self._greedy[states], self.switch_margin, self._rng)
+        self._greedy[states[switch]] = new
         self._last_update_changes = int(switch.sum())
 
     def _record_train_stats(self) -> None:

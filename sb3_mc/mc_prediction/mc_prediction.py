@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -17,7 +16,6 @@ from sb3_mc.common.tabular_algorithm import (
     TabularMonteCarlo,
     check_averaging,
     check_flag,
-    env_randomizes_starts,
 )
 from sb3_mc.mc_prediction.policies import ValueTablePolicy
 
@@ -43,8 +41,11 @@ class MonteCarloPrediction(TabularMonteCarlo):
         is the plain sample average, right for a fixed policy whose returns do not change over time
     :param deterministic: passed to `predict` of an SB3 model being evaluated
     :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
-    :param max_episode_steps: an episode still running after this many steps is learnt from as truncated
-    :param episodes_per_update: average once this many episodes have finished (None: 16)
+    :param max_episode_steps: an episode still running after this many steps is learnt from as truncated and its
+        env starts anew; "auto" (default) cuts only in envs without a time limit of their own, after 2 steps per
+        state (at least 100); None never cuts
+    :param episodes_per_update: average once this many episodes have finished (None: as many as there are envs,
+        at most 16)
     :param stats_window_size: episodes averaged for the rollout/ logs
     :param tensorboard_log: tensorboard log folder
     :param verbose: 0 silent, 1 logs
@@ -67,7 +68,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
         recency: int = 0,
         deterministic: bool = True,
         learn_from_truncated: bool = True,
-        max_episode_steps: int | None = 10_000,
+        max_episode_steps: int | str | None = "auto",
         episodes_per_update: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -105,7 +106,6 @@ class MonteCarloPrediction(TabularMonteCarlo):
             device=device,
             _init_setup_model=_init_setup_model,
         )
-        self._exploring_starts_warned = False
         self._table: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
@@ -193,14 +193,6 @@ class MonteCarloPrediction(TabularMonteCarlo):
     # ---------------------------------------------------------------------------------- learning
     def _on_learn_start(self) -> None:
         self._actions_for(self._last_obs, self.indexer.index_batch(self._last_obs))
-        if self.exploring_starts and not self._exploring_starts_warned and env_randomizes_starts(self.env) is False:
-            self._exploring_starts_warned = True
-            warnings.warn(
-                "exploring_starts=True, but this env always starts in the same state, so only the states the "
-                "policy reaches from there get estimates; wrap it in sb3_mc.ExploringStarts (or use the grid "
-                "world's exploring_starts=True)",
-                stacklevel=3,
-            )
 
     def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
         return self._actions_for(self._last_obs, states) - self._action_start

@@ -1,0 +1,318 @@
+"""`BlackjackVecEnv`: Blackjack-v1's rules for many tables at once in numpy, as an SB3 VecEnv.
+
+The real Blackjack-v1 steps at about 10,000 steps/s; Sutton & Barto's blackjack figures need millions of
+hands. This env plays the same game (infinite deck, ``natural=False``, ``sab=False``) with every step, the
+dealer's play included, done in numpy over all tables at once.
+"""
+
+from __future__ import annotations
+
+import operator
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from sb3_mc.blackjack_model import (
+    N_STATES,
+    OBSERVATION_SPACE,
+    blackjack_model,
+    initial_distribution,
+    reachable_states,
+    state_index,
+)
+
+Observation = tuple[int, int, int]
+
+ALLOWED_STARTS = (
+    "(sum, dealer card, usable ace) with a hard sum 4-21 and usable ace 0 or a soft sum 12-21 and usable ace 1, "
+    "and a dealer card 1 (ace) to 10"
+)
+_SHARED_ATTRS = (
+    "natural",
+    "sab",
+    "render_mode",
+    "exploring_starts",
+    "start_states",
+    "initial_state_distrib",
+    "observation_space",
+    "action_space",
+)
+_PER_COPY_ATTRS = ("observation",)
+_REACHABLE = frozenset(reachable_states())
+
+
+def check_start_state(obs: Any) -> Observation:
+    """Validate one start observation and return it as a tuple of ints (ValueError naming it otherwise)."""
+    try:
+        values = tuple(operator.index(v) for v in obs)
+    except TypeError:
+        raise ValueError(f"start state {obs!r} is not a (sum, dealer card, usable ace) tuple of integers") from None
+    if values not in _REACHABLE:
+        raise ValueError(f"start state {obs!r} cannot occur in play; allowed: {ALLOWED_STARTS}")
+    return values  # type: ignore[return-value]
+
+
+def _start_arrays(states: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(raw player total, player holds an ace, dealer card) of start observations, as consistent hands.
+
+    A soft total t is an ace plus t - 11 (A+A for 12); a hard total is made without aces (4 = 2+2, 21 =
+    10+9+2). A hard hand that holds an ace plays the same: its ace can never count 11 again.
+    """
+    sums, cards, aces = (np.array(part, dtype=np.int64) for part in zip(*states, strict=True))
+    return sums - 10 * aces, aces.astype(bool), cards
+
+
+class BlackjackVecEnv(VecEnv):
+    """`n_envs` Blackjack-v1 tables (``natural=False``, ``sab=False``) stepped together, as DummyVecEnv does.
+
+    Observations are Blackjack-v1's ``(player sum, dealer's showing card, usable ace)``; a batch is a tuple of
+    three int64 arrays of shape (n_envs,), exactly what DummyVecEnv returns for this Tuple space. Actions are
+    0 = stick, 1 = hit. Finished tables deal again at once and report ``info["terminal_observation"]`` (a
+    tuple of ints, as the real env gives it), ``info["TimeLimit.truncated"] = False`` and a Monitor-style
+    ``info["episode"] = {"r", "l", "t"}``, so SB3's episode statistics work without a VecMonitor.
+
+    Start states: Gymnasium's own deal (two cards each) by default; ``exploring_starts=True`` picks one of
+    the 280 observations an agent can face uniformly (``sb3_mc.blackjack_model.reachable_states()``);
+    ``start_states=[...]`` picks uniformly among the given observations (a repeated one counts twice), e.g.
+    Example 5.3's sums 12-21 or the single Figure 5.3 state ``[(13, 2, 1)]``. The dealer's hidden card is
+    always drawn from the deck. ``set_options({"start": (13, 2, 1)})`` fixes the start of the next
+    explicit ``reset()`` only.
+
+    :param n_envs: number of tables
+    :param seed: seed of the random generator (the same seed gives the same trajectories)
+    :param exploring_starts: start uniformly in every state the agent can face
+    :param start_states: observations to start uniformly among (not together with ``exploring_starts``)
+    """
+
+    natural = False
+    sab = False
+    render_mode = None
+    max_episode_steps = None  # no time limit: a hand ends on its own within 18 steps (2+2, then 17 aces)
+
+    def __init__(
+        self,
+        n_envs: int = 1,
+        seed: int | None = None,
+        exploring_starts: bool = False,
+        start_states: Iterable[Observation] | None = None,
+    ) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        if exploring_starts and start_states is not None:
+            raise ValueError("give exploring_starts=True (all 280 states) or start_states=[...], not both")
+        self.exploring_starts = bool(exploring_starts)
+        self.start_states = None if start_states is None else self._check_start_states(start_states)
+        pool = reachable_states() if self.exploring_starts else self.start_states
+        self._pool = None if pool is None else _start_arrays(pool)
+        if pool is None:
+            self._start_distribution = initial_distribution()
+        else:
+            self._start_distribution = np.bincount([state_index(*obs) for obs in pool], minlength=N_STATES) / len(pool)
+        self._start_distribution.setflags(write=False)
+        super().__init__(int(n_envs), OBSERVATION_SPACE, spaces.Discrete(2))
+        self._rng = np.random.default_rng(seed)
+        self._pending_seed: int | None = None
+        n = self.num_envs
+        self._raw = np.zeros(n, dtype=np.int64)  # player's total with aces counted 1
+        self._has_ace = np.zeros(n, dtype=bool)
+        self._show = np.ones(n, dtype=np.int64)  # dealer's showing card
+        self._hidden = np.ones(n, dtype=np.int64)  # dealer's hidden card
+        self._length = np.zeros(n, dtype=np.int64)
+        self._actions = np.zeros(n, dtype=np.int64)
+        self._t_start = time.time()
+        self._deal(np.arange(n))
+
+    @staticmethod
+    def _check_start_states(start_states: Iterable[Observation]) -> list[Observation]:
+        if isinstance(start_states, (str, bytes)) or not isinstance(start_states, Iterable):
+            raise ValueError(
+                f"start_states must be a list of (sum, dealer card, usable ace) tuples, got {start_states!r}"
+            )
+        states = list(start_states)
+        if not states:
+            raise ValueError(f"start_states is empty; give at least one of {ALLOWED_STARTS}")
+        if len(states) == 3 and all(isinstance(v, (int, np.integer)) for v in states):
+            raise ValueError(f"start_states must be a list of observations; for one state write [{tuple(states)}]")
+        return [check_start_state(obs) for obs in states]
+
+    # ------------------------------------------------------------------------------------ the model
+    @property
+    def P(self) -> dict:
+        """The exact toy-text model `P[s][a]` of these rules (`sb3_mc.blackjack_model.blackjack_model()`)."""
+        return blackjack_model()
+
+    @property
+    def initial_state_distrib(self) -> np.ndarray:
+        """Probability (704,) of each start state: Gymnasium's deal, or uniform over the start states."""
+        return self._start_distribution
+
+    # -------------------------------------------------------------------------------------- dealing
+    def _cards(self, count: int) -> np.ndarray:
+        """Cards from the infinite deck: 1-9 with probability 1/13 each, 10 with 4/13 (10, J, Q, K)."""
+        return np.minimum(self._rng.integers(1, 14, size=count), 10)
+
+    def _deal(self, idx: np.ndarray) -> None:
+        """New hands for the tables `idx`: Gymnasium's deal, or a uniform pick from the start pool."""
+        k = idx.size
+        if self._pool is None:
+            first, second = self._cards(k), self._cards(k)
+            self._raw[idx] = first + second
+            self._has_ace[idx] = (first == 1) | (second == 1)
+            self._show[idx] = self._cards(k)
+        else:
+            raw, has_ace, show = self._pool
+            pick = self._rng.integers(0, raw.size, size=k)
+            self._raw[idx] = raw[pick]
+            self._has_ace[idx] = has_ace[pick]
+            self._show[idx] = show[pick]
+        self._hidden[idx] = self._cards(k)
+        self._length[idx] = 0
+
+    def _observation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        usable = self._has_ace & (self._raw <= 11)
+        return self._raw + 10 * usable, self._show.copy(), usable.astype(np.int64)
+
+    def _observation_of(self, i: int) -> Observation:
+        usable = int(self._has_ace[i] and self._raw[i] <= 11)
+        return int(self._raw[i]) + 10 * usable, int(self._show[i]), usable
+
+    # -------------------------------------------------------------------------------------- stepping
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Reseed the generator at the next `reset()` (as SB3's VecEnvs do)."""
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._pending_seed = int(seed)
+        return [self._pending_seed + i for i in range(self.num_envs)]
+
+    def reset(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._pending_seed is not None:
+            self._rng = np.random.default_rng(self._pending_seed)
+            self._pending_seed = None
+        self._deal(np.arange(self.num_envs))
+        for i, options in enumerate(self._options):
+            if options and options.get("start") is not None:
+                raw, has_ace, show = _start_arrays([check_start_state(options["start"])])
+                self._raw[i], self._has_ace[i], self._show[i] = raw[0], has_ace[0], show[0]
+        self._reset_options()
+        self._reset_seeds()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._observation()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions)
+        if actions.shape not in ((self.num_envs,), (self.num_envs, 1)):
+            raise ValueError(f"expected {self.num_envs} actions (shape ({self.num_envs},)), got shape {actions.shape}")
+        actions = actions.reshape(self.num_envs)
+        if actions.dtype.kind not in "iub" and not np.all(actions == np.floor(actions)):
+            raise ValueError("actions must be integers: 0 stick, 1 hit")
+        actions = actions.astype(np.int64, copy=False)
+        if actions.min() < 0 or actions.max() > 1:
+            raise ValueError(f"actions must be 0 (stick) or 1 (hit), got {actions[(actions < 0) | (actions > 1)][:5]}")
+        self._actions = actions
+
+    def _dealer_scores(self, idx: np.ndarray) -> np.ndarray:
+        """Play out the dealers of tables `idx` together: draw while below 17 (soft 17 stands); 0 = bust."""
+        raw = self._show[idx] + self._hidden[idx]
+        has_ace = (self._show[idx] == 1) | (self._hidden[idx] == 1)
+        drawing = np.arange(idx.size)
+        while drawing.size:
+            total = raw[drawing] + 10 * (has_ace[drawing] & (raw[drawing] <= 11))
+            drawing = drawing[total < 17]
+            cards = self._cards(drawing.size)
+            raw[drawing] += cards
+            has_ace[drawing] |= cards == 1
+        total = raw + 10 * (has_ace & (raw <= 11))
+        return np.where(total > 21, 0, total)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        hit = self._actions == 1
+        cards = self._cards(self.num_envs)
+        self._raw += np.where(hit, cards, 0)
+        self._has_ace |= hit & (cards == 1)
+        rewards = np.zeros(self.num_envs, dtype=np.float32)
+        rewards[hit & (self._raw > 21)] = -1.0
+        stick = np.flatnonzero(~hit)
+        player_sum, show, usable = self._observation()
+        if stick.size:
+            rewards[stick] = np.sign(player_sum[stick] - self._dealer_scores(stick))
+        dones = ~hit | (self._raw > 21)
+        self._length += 1
+        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
+        finished = np.flatnonzero(dones)
+        if finished.size:
+            t = round(time.time() - self._t_start, 6)
+            for i, s, c, a, r, length in zip(
+                finished.tolist(),
+                player_sum[finished].tolist(),
+                show[finished].tolist(),
+                usable[finished].tolist(),
+                rewards[finished].tolist(),
+                self._length[finished].tolist(),
+                strict=True,
+            ):
+                # every reward before the last is 0, so the return of the hand is its last reward
+                infos[i] = {
+                    "TimeLimit.truncated": False,
+                    "terminal_observation": (s, c, a),
+                    "episode": {"r": r, "l": length, "t": t},
+                }
+            self._deal(finished)
+        return self._observation(), rewards, dones, infos
+
+    # ---------------------------------------------------------------------------- VecEnv plumbing
+    def close(self) -> None:
+        return None
+
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return [int(i) for i in indices]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The rules and settings (the same for every table), or each table's current `observation`."""
+        idx = self._indices(indices)
+        if attr_name in _PER_COPY_ATTRS:
+            return [self._observation_of(i) for i in idx]
+        if attr_name in _SHARED_ATTRS:
+            value = getattr(self, attr_name)
+            return [value for _ in idx]
+        raise AttributeError(
+            f"BlackjackVecEnv has no per-table attribute {attr_name!r}: the tables keep their hands as totals "
+            f"in numpy, not as Blackjack-v1's card lists; available: {', '.join(_SHARED_ATTRS + _PER_COPY_ATTRS)}"
+        )
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(
+            f"BlackjackVecEnv tables share their rules; set_attr({attr_name!r}) is not supported. To choose start "
+            "states use start_states=[...] or set_options({'start': (sum, dealer card, usable ace)}) before reset()"
+        )
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Only `get_wrapper_attr(name)` (what DummyVecEnv's `get_attr` calls), answered as `get_attr`."""
+        if method_name == "get_wrapper_attr":
+            return self.get_attr(*method_args, indices=indices, **method_kwargs)
+        raise AttributeError(
+            f"BlackjackVecEnv has no per-table env to call {method_name!r} on; call reset() / step() on the "
+            "BlackjackVecEnv itself and read attributes with get_attr"
+        )
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """True only for SB3's Monitor: the tables report Monitor's `info["episode"]` themselves.
+
+        That is what `evaluate_policy` and `EvalCallback` check before trusting episode returns.
+        """
+        from stable_baselines3.common.monitor import Monitor
+
+        wrapped = (
+            isinstance(wrapper_class, type) and issubclass(Monitor, wrapper_class) and wrapper_class is not gym.Wrapper
+        )
+        return [wrapped for _ in self._indices(indices)]

@@ -1,0 +1,84 @@
+"""Whether an env really starts its episodes in random states, as exploring starts need; a warning if not.
+
+Exploring starts (Sutton & Barto 5.3) need every state to be a possible start. The algorithms make the first
+action random; the start *state* is the env's business. An env that always starts in the same state learns Q
+only along the greedy path, silently. What an env does is read where it says so (the `ExploringStarts`
+wrapper, an `exploring_starts` flag, a toy-text `initial_state_distrib`) and otherwise watched: if the first
+`WATCHED_STARTS` episodes all start in one state, the user is told, once, what to do.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+WATCHED_STARTS = 100
+
+HOW_TO_RANDOMISE = (
+    "wrap the env in sb3_mc.ExploringStarts (toy-text envs with a model, sb3-mc's grid worlds and Blackjack-v1 "
+    "work as they are; any other env with set_state=... and start_states=..., see its docstring), use the grid "
+    "world's exploring_starts=True, or set epsilon > 0"
+)
+
+
+def env_randomizes_starts(env: Any) -> bool | None:
+    """Whether a VecEnv's episodes start in random states: True, False, or None when it does not say."""
+    from sb3_mc.common.exploring_starts import ExploringStarts
+
+    try:
+        if any(env.env_is_wrapped(ExploringStarts)):
+            return True
+    except (AttributeError, NotImplementedError, TypeError):
+        pass
+    for attr in ("exploring_starts", "initial_state_distrib"):
+        try:
+            value = getattr(env, attr) if hasattr(env, attr) else env.get_attr(attr, indices=[0])[0]
+        except (AttributeError, NotImplementedError, IndexError, TypeError):
+            continue
+        if attr == "exploring_starts":
+            return bool(value)
+        return bool(np.count_nonzero(np.asarray(value)) > 1)
+    return None
+
+
+def fixed_start_message(algorithm: str, where: str) -> str:
+    return (
+        f"{algorithm}: exploring_starts=True, but {where}: only the first action of each episode is explored, so "
+        "the values (and the greedy actions) of states off the policy's path are never learnt. To randomise the "
+        f"starts, {HOW_TO_RANDOMISE}."
+    )
+
+
+class StartWatch:
+    """Collects the start states of the first episodes and warns once if they are all the same state."""
+
+    def __init__(self, algorithm: str, watched: int = WATCHED_STARTS) -> None:
+        self.algorithm = algorithm
+        self.watched = watched
+        self.first: int | None = None
+        self.seen = 0
+        self.done = False
+
+    def add(self, states: np.ndarray) -> None:
+        """The state indices of episodes that start now."""
+        if self.done or states.size == 0:
+            return
+        if self.first is None:
+            self.first = int(states[0])
+        if np.any(states != self.first):
+            self.done = True
+            return
+        self.seen += states.size
+        if self.seen >= self.watched:
+            self.done = True
+            warnings.warn(
+                fixed_start_message(
+                    self.algorithm,
+                    f"the first {self.seen} episodes all started in the same state (index {self.first}): the env "
+                    "does not randomise its start",
+                ),
+                UserWarning,
+                stacklevel=4,
+            )

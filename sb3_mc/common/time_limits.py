@@ -1,0 +1,58 @@
+"""How long an episode may run before Monte Carlo learns from it as truncated: the env's own limit, or ours.
+
+Monte Carlo learns only from episodes that end. In an env without a time limit (CliffWalking-v1, mazes,
+windy grid worlds) a deterministic greedy policy that loops never ends its episode, and learning stalls. So
+`max_episode_steps="auto"` cuts an episode of such an env after `AUTO_STEPS_PER_STATE` steps per state (a
+policy that reaches its goal needs far fewer: a shortest path visits each state at most once) and learns
+from the cut as from a time limit. The return of a loop is what drives the greedy policy out of it (a cost
+per step makes it bad; with rewards of 0 the actions tried in the loop lose their place to untried ones).
+An env that has a time limit of its own keeps it and is not cut.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+AUTO_STEPS_PER_STATE = 2
+AUTO_MIN_STEPS = 100
+AUTO_MAX_STEPS = 10_000
+
+
+def check_max_episode_steps(value: Any) -> int | str | None:
+    """A positive integer, None (never cut) or "auto"; ValueError otherwise."""
+    if value is None or (isinstance(value, str) and value == "auto"):
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(
+            f"max_episode_steps must be a positive integer, None (never cut an episode) or 'auto' (cut only envs "
+            f"without a time limit of their own, after {AUTO_STEPS_PER_STATE} steps per state), got {value!r}"
+        )
+    return int(value)
+
+
+def env_time_limit(env: Any) -> int | None:
+    """The time limit of a VecEnv's episodes, or None when it has none (or does not say).
+
+    A native VecEnv states it as its own `max_episode_steps`; the envs of a DummyVecEnv or SubprocVecEnv have
+    it in their `TimeLimit` wrapper (what `gym.make` adds for an id registered with `max_episode_steps`).
+    """
+    limit = getattr(env, "max_episode_steps", None)
+    if limit is None:
+        try:
+            limit = env.get_attr("_max_episode_steps", indices=[0])[0]
+        except (AttributeError, NotImplementedError, IndexError, TypeError):
+            limit = None
+    if isinstance(limit, (int, np.integer)) and not isinstance(limit, bool) and limit > 0:
+        return int(limit)
+    return None
+
+
+def episode_cut(setting: int | str | None, env: Any, n_states: int) -> int | None:
+    """The number of steps after which a running episode is learnt from as truncated (None: never)."""
+    if setting != "auto":
+        return setting  # type: ignore[return-value]
+    if env_time_limit(env) is not None:
+        return None
+    return int(np.clip(AUTO_STEPS_PER_STATE * n_states, AUTO_MIN_STEPS, AUTO_MAX_STEPS))
