@@ -3,11 +3,15 @@
 - `GridWorld4x3-v0`: the 4x3 cleaning-robot world of Russell & Norvig (fixed layout).
 - `GridWorld-v0`: any layout, through `gym.make("GridWorld-v0", rows=..., cols=..., ...)`.
 
+Beside them, two native numpy VecEnvs: `GridWorldVecEnv` (the grid world) and `BlackjackVecEnv` (Gymnasium's
+Blackjack-v1 rules, for the millions of hands of Sutton & Barto's blackjack figures).
+
 Both have a time limit of 1000 steps. `gym.make("envs:GridWorld4x3-v0")` imports this package itself.
 """
 
 from gymnasium.envs.registration import register, registry
 
+from envs.blackjack_vec_env import BlackjackVecEnv
 from envs.grid_world import GridWorldEnv
 from envs.layout import ACTION_NAMES, ARROWS, DEFAULT_TRANSITION, GridLayout
 from envs.vec_env import GridWorldVecEnv
@@ -21,6 +25,7 @@ for _env_id in ("GridWorld4x3-v0", "GridWorld-v0"):
 __all__ = [
     "ACTION_NAMES",
     "ARROWS",
+    "BlackjackVecEnv",
     "DEFAULT_TRANSITION",
     "MAX_EPISODE_STEPS",
     "GridLayout",

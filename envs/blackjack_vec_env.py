@@ -1,8 +1,9 @@
 """`BlackjackVecEnv`: Blackjack-v1's rules for many tables at once in numpy, as an SB3 VecEnv.
 
 The real Blackjack-v1 steps at about 10,000 steps/s; Sutton & Barto's blackjack figures need millions of
-hands. This env plays the same game (infinite deck, ``natural=False``, ``sab=False``) with every step, the
-dealer's play included, done in numpy over all tables at once.
+hands. This env plays the same game (infinite deck, the `sab` and `natural` settings of Blackjack-v1, by
+default `sab=True` as `gym.make("Blackjack-v1")` has it) with every step, the dealer's play included, done
+in numpy over all tables at once.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def _start_arrays(states: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray
 
 
 class BlackjackVecEnv(VecEnv):
-    """`n_envs` Blackjack-v1 tables (``natural=False``, ``sab=False``) stepped together, as DummyVecEnv does.
+    """`n_envs` Blackjack-v1 tables stepped together, as DummyVecEnv does.
 
     Observations are Blackjack-v1's ``(player sum, dealer's showing card, usable ace)``; a batch is a tuple of
     three int64 arrays of shape (n_envs,), exactly what DummyVecEnv returns for this Tuple space. Actions are
@@ -87,10 +88,11 @@ class BlackjackVecEnv(VecEnv):
     :param seed: seed of the random generator (the same seed gives the same trajectories)
     :param exploring_starts: start uniformly in every state the agent can face
     :param start_states: observations to start uniformly among (not together with ``exploring_starts``)
+    :param sab: Sutton & Barto's rule, as Blackjack-v1's `sab` (its default, True): a dealt natural (A+10) that
+        sticks wins +1 unless the dealer also has one (a draw)
+    :param natural: Blackjack-v1's `natural` (ignored with `sab`): a dealt natural's win pays 1.5
     """
 
-    natural = False
-    sab = False
     render_mode = None
     max_episode_steps = None  # no time limit: a hand ends on its own within 18 steps (2+2, then 17 aces)
 
@@ -100,7 +102,13 @@ class BlackjackVecEnv(VecEnv):
         seed: int | None = None,
         exploring_starts: bool = False,
         start_states: Iterable[Observation] | None = None,
+        sab: bool = True,
+        natural: bool = False,
     ) -> None:
+        for name, flag in (("sab", sab), ("natural", natural), ("exploring_starts", exploring_starts)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
+        self.sab, self.natural = bool(sab), bool(natural)
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         if exploring_starts and start_states is not None:
@@ -122,6 +130,7 @@ class BlackjackVecEnv(VecEnv):
         self._has_ace = np.zeros(n, dtype=bool)
         self._show = np.ones(n, dtype=np.int64)  # dealer's showing card
         self._hidden = np.ones(n, dtype=np.int64)  # dealer's hidden card
+        self._natural = np.zeros(n, dtype=bool)  # the player holds a dealt natural (A+10) and has not hit
         self._length = np.zeros(n, dtype=np.int64)
         self._actions = np.zeros(n, dtype=np.int64)
         self._t_start = time.time()
@@ -164,7 +173,9 @@ class BlackjackVecEnv(VecEnv):
             self._raw[idx] = first + second
             self._has_ace[idx] = (first == 1) | (second == 1)
             self._show[idx] = self._cards(k)
-        else:
+            self._natural[idx] = self._has_ace[idx] & (self._raw[idx] == 11)
+        else:  # a chosen soft 21 is a hand reached in play, not a natural
+            self._natural[idx] = False
             raw, has_ace, show = self._pool
             pick = self._rng.integers(0, raw.size, size=k)
             self._raw[idx] = raw[pick]
@@ -198,6 +209,7 @@ class BlackjackVecEnv(VecEnv):
             if options and options.get("start") is not None:
                 raw, has_ace, show = _start_arrays([check_start_state(options["start"])])
                 self._raw[i], self._has_ace[i], self._show[i] = raw[0], has_ace[0], show[0]
+                self._natural[i] = False
         self._reset_options()
         self._reset_seeds()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -229,6 +241,18 @@ class BlackjackVecEnv(VecEnv):
         total = raw + 10 * (has_ace & (raw <= 11))
         return np.where(total > 21, 0, total)
 
+    def _pay_naturals(self, stick: np.ndarray, rewards: np.ndarray) -> None:
+        """Blackjack-v1's rules for a dealt natural that sticks: `sab` wins unless the dealer has one; `natural` 1.5."""
+        naturals = stick[self._natural[stick]]
+        if naturals.size == 0:
+            return
+        if self.sab:
+            show, hidden = self._show[naturals], self._hidden[naturals]
+            dealer_natural = ((show == 1) & (hidden == 10)) | ((show == 10) & (hidden == 1))
+            rewards[naturals] = np.where(dealer_natural, 0.0, 1.0)
+        elif self.natural:
+            rewards[naturals] = np.where(rewards[naturals] == 1.0, 1.5, rewards[naturals])
+
     def step_wait(self) -> VecEnvStepReturn:
         hit = self._actions == 1
         cards = self._cards(self.num_envs)
@@ -240,6 +264,8 @@ class BlackjackVecEnv(VecEnv):
         player_sum, show, usable = self._observation()
         if stick.size:
             rewards[stick] = np.sign(player_sum[stick] - self._dealer_scores(stick))
+            self._pay_naturals(stick, rewards)
+        self._natural &= ~hit
         dones = ~hit | (self._raw > 21)
         self._length += 1
         infos: list[dict[str, Any]] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]

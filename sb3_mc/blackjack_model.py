@@ -1,4 +1,4 @@
-"""The exact model of Gymnasium's Blackjack-v1 (infinite deck, ``natural=False``, ``sab=False``).
+"""The exact model of Gymnasium's Blackjack-v1 (infinite deck), for every setting of its `sab` and `natural` rules.
 
 Blackjack-v1 has no ``P``, but with an infinite deck (cards 1-9 with probability 1/13 each, 10 with 4/13)
 the game is a small finite MDP on its own observations ``(player sum, dealer's showing card, usable ace)``:
@@ -16,12 +16,18 @@ next state is the bust observation (a hard sum 22-31), again as the real env ret
 Index states that cannot occur when the agent has to act (player sum below 4, dealer card 0, a usable ace
 with a sum below 12, sums above 21, i.e. the bust observations) terminate at once with reward 0 under both
 actions, so their value is 0 and they never influence a reachable state.
+
+The rules `sab` (Sutton & Barto's: a natural, A+10 as the first two cards, wins unless the dealer has one
+too; `gym.make("Blackjack-v1")` sets it) and `natural` (a natural's win pays 1.5) change only what sticking
+on a *dealt* natural pays. A soft 21 reached by hitting is no natural, and the observation cannot tell the
+two apart, so `P` describes every hand after the deal (the same under all rules), and `start_value` adds the
+rules' payoff of the naturals in the deal.
 """
 
 from __future__ import annotations
 
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -37,9 +43,12 @@ __all__ = [
     "N_STATES",
     "OBSERVATION_SPACE",
     "STICK",
+    "Rules",
     "blackjack_model",
     "blackjack_tabular_model",
-    "check_rules",
+    "natural_stick_value",
+    "policy_start_value",
+    "rules_of",
     "dealer_distribution",
     "figure_5_2_agreement",
     "figure_5_2_cells",
@@ -213,12 +222,63 @@ def initial_distribution() -> np.ndarray:
     return _initial_distribution().copy()
 
 
-def start_value(values: np.ndarray) -> float:
-    """Expected value of a hand under Gymnasium's deal, given the values (704,) of all states."""
+class Rules(NamedTuple):
+    """Blackjack-v1's settings: `sab` (Sutton & Barto's natural rule) and `natural` (a natural's win pays 1.5)."""
+
+    sab: bool = False
+    natural: bool = False
+
+
+def _dealer_natural(dealer_card: int) -> float:
+    """Probability that the dealer's two cards are A+10 when showing `dealer_card`."""
+    if dealer_card == 1:
+        return float(CARD_PROBS[9])
+    if dealer_card == 10:
+        return float(CARD_PROBS[0])
+    return 0.0
+
+
+def natural_stick_value(dealer_card: int, rules: Rules) -> float:
+    """Expected reward of sticking on a dealt natural (A+10) against `dealer_card`, under `rules`.
+
+    sab: +1 unless the dealer also has a natural (then 0); otherwise 21 against the dealer's play: a draw if
+    the dealer makes 21, else a win, paying 1.5 with `natural`.
+    """
+    if rules.sab:
+        return 1.0 - _dealer_natural(dealer_card)
+    dealer_21 = float(dealer_distribution(dealer_card)[-1])
+    return (1.5 if rules.natural else 1.0) * (1.0 - dealer_21)
+
+
+def start_value(values: np.ndarray, policy: np.ndarray | None = None, rules: Rules | None = None) -> float:
+    """Expected value of a hand under Gymnasium's deal, given the values (704,) of all states.
+
+    With `sab` or `natural` the dealt naturals pay by those rules: where `policy` (704 actions, needed then)
+    sticks on a soft 21, a natural is worth `natural_stick_value`; where it hits, the hand goes on as any other.
+    """
     values = np.asarray(values, dtype=np.float64)
     if values.shape != (N_STATES,):
         raise ValueError(f"values must have shape ({N_STATES},), got {values.shape}")
-    return float(_initial_distribution() @ values)
+    dist = _initial_distribution()
+    rules = rules or Rules()
+    if rules == Rules():
+        return float(dist @ values)
+    if policy is None:
+        raise ValueError("with sab=True or natural=True the value of the deal depends on the policy: pass it")
+    policy = np.asarray(policy)
+    adjusted = values.copy()
+    for card in range(1, 11):
+        s = state_index(21, card, 1)  # every soft 21 of the deal is a natural
+        if policy[s] == STICK:
+            adjusted[s] = natural_stick_value(card, rules)
+    return float(dist @ adjusted)
+
+
+def policy_start_value(policy: np.ndarray, rules: Rules | None = None, gamma: float = 1.0) -> float:
+    """The exact expected (discounted) return of a deterministic policy (704 actions) from Gymnasium's deal."""
+    policy = np.asarray(policy)
+    values = dp.policy_evaluation(blackjack_tabular_model(), policy.astype(np.int64), gamma=gamma)
+    return start_value(values, policy, rules)
 
 
 def threshold_policy(stick_from: int) -> np.ndarray:
@@ -284,31 +344,24 @@ def figure_5_2_agreement(policy: np.ndarray) -> float:
     return float(np.mean(policy[cells] == FIGURE_5_2_POLICY[cells]))
 
 
-def check_rules(env: Any) -> None:
-    """Raise a ValueError unless ``env`` plays Blackjack-v1 with the rules this model describes.
+def rules_of(env: Any) -> Rules:
+    """The `sab` and `natural` settings of a Blackjack env (through any wrappers) or of a VecEnv of them.
 
-    Accepts a Gymnasium env (through any wrappers) or a VecEnv (checked through ``get_attr``). With
-    ``natural=True`` a two-card 21 pays 1.5 and with ``sab=True`` it wins outright unless the dealer also
-    has one; the observation does not show whether a 21 came in two cards, so under those rules the game
-    is no longer an MDP on its observations and this model does not apply.
+    ValueError when `env` does not play Blackjack (other spaces, or no such settings).
     """
     if env.observation_space != OBSERVATION_SPACE or env.action_space != spaces.Discrete(2):
         raise ValueError(
             f"not a Blackjack env: expected observations {OBSERVATION_SPACE} and actions Discrete(2), got "
             f"{env.observation_space} and {env.action_space}"
         )
-    for setting in ("sab", "natural"):  # sab first: Blackjack-v1 ignores natural when sab is set
-        if hasattr(env, "get_attr"):
-            try:
-                value = any(env.get_attr(setting))
-            except AttributeError:
-                value = False
-        else:
-            value = bool(getattr(env.unwrapped, setting, False))
-        if value:
-            raise ValueError(
-                f"Blackjack with {setting}=True is not covered: this model is for natural=False, sab=False. "
-                f"Under {setting}=True a two-card 21 (a natural) pays differently from other 21s, which the "
-                "observation does not show, so the game is not an MDP on observations."
-                + (" Note: gym.make('Blackjack-v1') sets sab=True; make it with sab=False." if setting == "sab" else "")
-            )
+    settings = []
+    for setting in ("sab", "natural"):
+        try:
+            if hasattr(env, "get_attr"):
+                value = env.get_attr(setting, indices=[0])[0]
+            else:
+                value = getattr(env.unwrapped, setting)
+        except AttributeError:
+            raise ValueError(f"{env!r} has the spaces of Blackjack but no {setting!r} setting") from None
+        settings.append(bool(value))
+    return Rules(*settings)

@@ -3,50 +3,34 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import warnings
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from sb3_mc.cli_common import (
+    CliError,
+    add_env_arguments,
+    add_gym_packages_argument,
+    check_env_id,
+    import_packages,
+    merge_packages,
+    parse_env_kwargs,
+    run_command,
+)
+from sb3_mc.common.exploring_starts import is_grid_world_id
+from sb3_mc.compare.cli import add_parser as add_compare_parser
+from sb3_mc.coverage import VisitRecorder, decision_states, unvisited_line
+
+__all__ = ["CliError", "build_parser", "describe", "load_model", "main"]
+
 ALGOS = ("mc", "mc-prediction")
-
-
-class CliError(Exception):
-    """A problem with the command's input, reported as one line without a traceback."""
+RECORDED_PACKAGES = "; added to the ones `train` recorded on the model"
 
 
 # ------------------------------------------------------------------------------------------ envs
-def parse_env_kwargs(text: str | None) -> dict[str, Any]:
-    if not text:
-        return {}
-    try:
-        kwargs = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise CliError(f"--env-kwargs must be a JSON object, e.g. '{{\"exploring_starts\": true}}' ({error})") from None
-    if not isinstance(kwargs, dict):
-        raise CliError("--env-kwargs must be a JSON object, e.g. '{\"exploring_starts\": true}'")
-    return kwargs
-
-
-def check_env_id(env_id: str) -> None:
-    """A clear error for an unknown id; imports `envs` so that the grid worlds are known."""
-    import envs  # noqa: F401
-
-    try:
-        gym.spec(env_id)
-    except gym.error.Error as error:
-        raise CliError(f"unknown env id {env_id!r}: {error}") from None
-
-
-def is_grid_world(env_id: str) -> bool:
-    entry = gym.spec(env_id).entry_point
-    return isinstance(entry, str) and entry.startswith("envs.grid_world")
-
-
 def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: int | None, exploring: bool):
     """A VecEnv for training: the native GridWorldVecEnv for grid worlds, else a DummyVecEnv."""
     from stable_baselines3.common.env_util import make_vec_env
@@ -55,7 +39,7 @@ def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: i
     from sb3_mc.common.tabular_spaces import check_tabular_spaces
 
     try:
-        if is_grid_world(env_id):
+        if is_grid_world_id(env_id):
             from envs import GridWorldVecEnv
 
             kwargs = dict(env_kwargs)
@@ -77,17 +61,24 @@ def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: i
 
 
 def make_eval_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    """The plain env, with a time limit if it has none (so that evaluating a policy that loops ends)."""
+    from sb3_mc.common.time_limits import with_time_limit
+
     try:
-        return gym.make(env_id, **env_kwargs)
+        return with_time_limit(gym.make(env_id, **env_kwargs))
     except (TypeError, ValueError) as error:
         raise CliError(f"cannot make {env_id} with {env_kwargs}: {error}") from None
 
 
 # ---------------------------------------------------------------------------------------- models
-def load_model(path: str):
-    """Load a saved MonteCarloControl or MonteCarloPrediction, with the env it was trained on."""
+def load_model(path: str, gym_packages: list[str] | None = None) -> tuple[Any, str, dict[str, Any]]:
+    """Load a saved MonteCarloControl or MonteCarloPrediction, with the env it was trained on.
+
+    `gym_packages` are imported first, then the ones `train` recorded on the model, so that its env id is known.
+    """
     from sb3_mc import MonteCarloControl, MonteCarloPrediction
 
+    import_packages(gym_packages)
     file = Path(path)
     if not file.exists() and file.suffix != ".zip":
         file = file.with_suffix(".zip")
@@ -104,12 +95,16 @@ def load_model(path: str):
         env_kwargs = getattr(model, "env_kwargs", {}) or {}
         if env_id is None:
             raise CliError(f"{path} was not saved by `sb3-mc train` (it does not record its env id)")
-        check_env_id(env_id)
+        import_packages(getattr(model, "gym_packages", None), origin=f"recorded in {file} by sb3-mc train")
+        try:
+            check_env_id(env_id)
+        except CliError as error:
+            raise CliError(f"{file} was trained on an env this process does not know: {error}") from None
         return model, env_id, env_kwargs
     raise CliError(f"{path} is not a saved sb3-mc model ({errors[-1] if errors else 'unreadable'})")
 
 
-def prediction_target(spec: str, env_id: str, env_kwargs: dict[str, Any], gamma: float):
+def prediction_target(spec: str, env_id: str, env_kwargs: dict[str, Any], gamma: float, gym_packages: list[str]):
     """The policy that `--algo mc-prediction` evaluates: optimal (by DP), random, or a saved control model."""
     if spec == "random":
         rng = np.random.default_rng()
@@ -122,7 +117,7 @@ def prediction_target(spec: str, env_id: str, env_kwargs: dict[str, Any], gamma:
             return value_iteration(make_eval_env(env_id, env_kwargs), gamma=gamma).policy
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
-    model, _, _ = load_model(spec)
+    model, _, _ = load_model(spec, gym_packages)
     if not hasattr(model, "greedy_policy"):
         raise CliError(f"--policy {spec}: a MonteCarloControl model is needed, got {type(model).__name__}")
     return model.greedy_policy.copy() + int(model.action_space.start)
@@ -132,6 +127,8 @@ def prediction_target(spec: str, env_id: str, env_kwargs: dict[str, Any], gamma:
 def cmd_train(args: argparse.Namespace) -> int:
     from sb3_mc import MonteCarloControl, MonteCarloPrediction
 
+    gym_packages = merge_packages(args.gym_packages)
+    import_packages(gym_packages)
     check_env_id(args.env)
     env_kwargs = parse_env_kwargs(args.env_kwargs)
     exploring = not args.no_exploring_starts
@@ -155,13 +152,13 @@ def cmd_train(args: argparse.Namespace) -> int:
                 **common,
             )
         else:
-            target = prediction_target(args.policy, args.env, env_kwargs, args.gamma)
+            target = prediction_target(args.policy, args.env, env_kwargs, args.gamma, gym_packages)
             model = MonteCarloPrediction(
                 target, vec_env, exploring_starts=exploring, recency=args.recency or 0, **common
             )
     except ValueError as error:
         raise CliError(str(error)) from None
-    model.env_id, model.env_kwargs = args.env, env_kwargs
+    model.env_id, model.env_kwargs, model.gym_packages = args.env, env_kwargs, gym_packages
     if args.log_dir:
         from stable_baselines3.common.logger import configure
 
@@ -191,7 +188,7 @@ def learned_policy_and_values(model: Any) -> tuple[np.ndarray | None, np.ndarray
         return None, model.values
     policy = model.greedy_policy
     values = model.q_table[np.arange(model.n_states), policy].astype(float)
-    values[model.visit_counts.sum(axis=1) == 0] = np.nan
+    values[~model.visited] = np.nan
     return policy, values
 
 
@@ -210,49 +207,112 @@ def _is_blackjack(indexer: Any) -> bool:
 
 
 def describe(model: Any, env: gym.Env, solution: Any) -> str:
-    """The model's policy and values as text, beside the dynamic-programming `solution` where there is one."""
+    """The model's policy and values as text, beside the dynamic-programming `solution` where there is one.
+
+    States training never visited are marked (`?` actions, `.` or `-` values), and a line counts them.
+    """
     from sb3_mc import text
 
     layout = text.grid_layout(env)
+    states = decision_states(env, model.n_states)
+    if layout is not None:
+        body, notes = _describe_grid(model, layout, solution)
+    else:
+        body, notes = _describe_table(model, env, states, solution)
+    unvisited = unvisited_line(model, states, grid=layout is not None)
+    if unvisited:
+        notes.append(unvisited)
+    return f"{body}\n\n" + "\n".join(notes) if notes else body
+
+
+def _describe_grid(model: Any, layout: Any, solution: Any) -> tuple[str, list[str]]:
+    """Policy arrows and utilities of a grid world, learned beside optimal; and how many actions are optimal."""
+    from sb3_mc import text
+
     gamma = float(model.gamma)
     policy, values = learned_policy_and_values(model)
     lines = []
-    if layout is not None:
-        unknown = np.isnan(values)
-        learned_u = text.utilities(layout, values, gamma)
-        if policy is not None:
-            right = text.policy_picture(layout, solution.policy) if solution is not None else ""
-            lines.append(
-                text.side_by_side(
-                    text.policy_picture(layout, policy, unknown),
-                    right,
-                    titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
-                )
-            )
-            lines.append("")
-        right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
+    if policy is not None:
+        right = text.policy_picture(layout, solution.policy) if solution is not None else ""
         lines.append(
             text.side_by_side(
-                text.value_picture(layout, learned_u),
+                text.policy_picture(layout, policy, ~model.visited),
                 right,
-                titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
+                titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
             )
         )
-        if policy is not None and solution is not None:
-            free = layout.start_states
-            matches = int(np.sum(policy[free] == solution.policy[free]))
-            lines.append(f"\n{matches} of {free.size} free cells take the optimal action.")
-        return "\n".join(lines)
-    indexer = model.indexer
-    if _is_blackjack(indexer) and policy is not None:
-        lines.append(text.blackjack_policy_text(policy))
         lines.append("")
-    lines.append(text.state_table(indexer, values, policy, counts=_state_counts(model), max_rows=40))
-    if solution is not None and policy is not None:
-        agree = float(np.mean(policy == solution.policy))
-        lines.append(f"\ngreedy action equals the dynamic-programming optimum in {agree:.0%} of the states")
-        lines.append(f"optimal V of state 0: {solution.V[0]:.4f}")
-    return "\n".join(lines)
+    right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
+    lines.append(
+        text.side_by_side(
+            text.value_picture(layout, text.utilities(layout, values, gamma)),
+            right,
+            titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
+        )
+    )
+    notes = []
+    if policy is not None and solution is not None:
+        free = layout.start_states
+        matches = int(np.sum(policy[free] == solution.policy[free]))
+        notes.append(f"{matches} of {free.size} free cells take the optimal action.")
+    return "\n".join(lines), notes
+
+
+def _describe_table(model: Any, env: gym.Env, states: np.ndarray, solution: Any) -> tuple[str, list[str]]:
+    """Blackjack's stick/hit chart (control models) and a table of the states where the policy acts."""
+    from sb3_mc import text
+
+    policy, values = learned_policy_and_values(model)
+    unknown = ~model.visited
+    lines = []
+    if _is_blackjack(model.indexer) and policy is not None:
+        lines.append(text.blackjack_policy_text(policy, unknown))
+        lines.append("")
+    lines.append(
+        text.state_table(
+            model.indexer, values, policy, counts=_state_counts(model), max_rows=40, states=states, unknown=unknown
+        )
+    )
+    notes = []
+    if policy is not None and _is_blackjack(model.indexer):
+        notes.extend(_blackjack_notes(policy, env))
+    elif solution is not None and policy is not None:
+        notes.extend(_optimality_notes(policy, env, states, solution, float(model.gamma)))
+    return "\n".join(lines), notes
+
+
+def _optimality_notes(policy: np.ndarray, env: gym.Env, states: np.ndarray, solution: Any, gamma: float) -> list[str]:
+    """The policy's exact value from the env's own start beside the optimum, and the share of optimal actions."""
+    from sb3_mc.compare.runs import TIE_TOL, start_distribution
+    from sb3_mc.dp import policy_evaluation
+
+    start = start_distribution(env, len(policy))
+    support = start > 0
+    value = float(start[support] @ policy_evaluation(env, policy, gamma=gamma)[support])
+    best = float(start[support] @ solution.V[support])
+    q = solution.Q[states]
+    share = float(np.mean(q[np.arange(states.size), policy[states]] >= q.max(axis=1) - TIE_TOL))
+    return [
+        f"value of this policy from the env's start: {value:.4f} (optimal: {best:.4f}, dynamic programming)",
+        f"the greedy action is optimal in {share:.0%} of the {states.size} states the agent can be in",
+    ]
+
+
+def _blackjack_notes(policy: np.ndarray, env: gym.Env) -> list[str]:
+    """Blackjack: the policy's exact value on the env's own deal and rules, and its agreement with Figure 5.2."""
+    from sb3_mc import blackjack_model as bm
+
+    try:
+        rules = bm.rules_of(env)
+    except ValueError:
+        return []
+    value = bm.policy_start_value(policy, rules)
+    best = bm.policy_start_value(bm.FIGURE_5_2_POLICY, rules)
+    return [
+        f"value of this policy on the env's own deal (sab={rules.sab}, natural={rules.natural}): {value:.4f} a hand "
+        f"(optimal: {best:.4f}, exact)",
+        f"agrees with Sutton & Barto's Figure 5.2 in {bm.figure_5_2_agreement(policy):.1%} of its 200 cells",
+    ]
 
 
 def _state_counts(model: Any) -> np.ndarray:
@@ -261,7 +321,7 @@ def _state_counts(model: Any) -> np.ndarray:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    model, env_id, env_kwargs = load_model(args.path)
+    model, env_id, env_kwargs = load_model(args.path, args.gym_packages)
     env = make_eval_env(env_id, env_kwargs)
     solution = optimum(env, float(model.gamma))
     print(f"{type(model).__name__} on {env_id}: {model.num_timesteps:,} steps, gamma={model.gamma:g}\n")
@@ -301,15 +361,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    model, env_id, env_kwargs = load_model(args.path)
+    model, env_id, env_kwargs = load_model(args.path, args.gym_packages)
     env = Monitor(make_eval_env(env_id, env_kwargs))
     env.reset(seed=args.seed)
     if hasattr(model, "target_policy") and model.target_policy is None and getattr(model, "_table", None) is None:
         raise CliError(f"{args.path} evaluated a callable policy that was not saved; nothing to evaluate")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        mean, std = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic)
+    recorder = VisitRecorder(model)
+    # warn=False: only SB3's "Evaluation environment is not wrapped with a ``Monitor`` wrapper" (it is wrapped);
+    # the model's own warning about unvisited states stays visible.
+    mean, std = evaluate_policy(
+        recorder, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic, warn=False
+    )
     print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
+    unvisited = recorder.unvisited_line()
+    if unvisited:
+        print(unvisited)
     return 0
 
 
@@ -326,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     train = sub.add_parser("train", help="train a model and save it")
-    train.add_argument("--env", required=True, help="env id (Gymnasium's or GridWorld4x3-v0 / GridWorld-v0)")
+    add_env_arguments(train, "env id (Gymnasium's, GridWorld4x3-v0 / GridWorld-v0, or one --gym-packages registers)")
     train.add_argument("--algo", choices=ALGOS, default="mc", help="mc: control; mc-prediction: V of a policy")
     train.add_argument("--timesteps", type=_positive_int, default=200_000)
     train.add_argument("--n-envs", type=_positive_int, default=1)
@@ -352,6 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a saved model's policy and values")
     show.add_argument("path")
     show.add_argument("--png", default=None, help="also save a picture there")
+    add_gym_packages_argument(show, RECORDED_PACKAGES)
     show.set_defaults(func=cmd_show)
 
     evaluate = sub.add_parser("evaluate", help="mean and std of the return of a saved model")
@@ -359,28 +426,18 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--episodes", type=_positive_int, default=100)
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--stochastic", action="store_true", help="sample the epsilon-soft policy")
+    add_gym_packages_argument(evaluate, RECORDED_PACKAGES)
     evaluate.set_defaults(func=cmd_evaluate)
-
-    from sb3_mc.compare.cli import add_parser as add_compare_parser
 
     add_compare_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`sb3-mc`: parse the command line and run the command; bad input is one line on stderr and exit code 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    try:
-        return args.func(args)
-    except CliError as error:
-        print(f"sb3-mc {args.command}: error: {error}", file=sys.stderr)
-        return 2
-    except (ImportError, OSError) as error:
-        print(f"sb3-mc {args.command}: error: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"sb3-mc {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_command(args)

@@ -113,12 +113,16 @@ def state_table(
     only_visited: bool = True,
     max_rows: int | None = None,
     digits: int = 4,
+    states: np.ndarray | None = None,
+    unknown: np.ndarray | None = None,
 ) -> str:
     """A plain-text table of state (as its observation), greedy action, value (`-`: no estimate) and visits.
 
     `counts` may be per state (S,) or per state-action pair (S, A), summed over the actions. With
-    `only_visited`, only states with visits are listed (without `counts`: states whose value is not NaN).
-    `max_rows` cuts the table after that many states, with a line saying how many were left out.
+    `only_visited`, only states with visits are listed (without `counts`: states whose value is not NaN);
+    `states` (indices) lists those instead, visited or not. Where the (S,) mask `unknown` is set the action
+    is `?`: training never visited the state, so its action is a guess. `max_rows` cuts the table after that
+    many states, with a line saying how many were left out.
     """
     n = indexer.n_states
     values = np.asarray(values, dtype=np.float64)
@@ -138,8 +142,16 @@ def state_table(
             raise ValueError(f"counts must have shape ({n},) or ({n}, n_actions), got {counts.shape}")
     if max_rows is not None and (isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1):
         raise ValueError(f"max_rows must be a positive integer or None, got {max_rows!r}")
+    if unknown is not None:
+        unknown = np.asarray(unknown, dtype=bool)
+        if unknown.shape != (n,):
+            raise ValueError(f"unknown must have shape ({n},) for this observation space, got {unknown.shape}")
 
-    if not only_visited:
+    if states is not None:
+        states = np.asarray(states, dtype=np.int64).reshape(-1)
+        if states.size and not (0 <= states.min() and states.max() < n):
+            raise ValueError(f"states must be indices in 0..{n - 1}")
+    elif not only_visited:
         states = np.arange(n)
     elif counts is not None:
         states = np.flatnonzero(counts > 0)
@@ -152,8 +164,11 @@ def state_table(
 
     observations = [_format_state(indexer.observation(s)) for s in states]
     columns: list[tuple[str, list[str], str]] = [("state", observations, "<")]
+    guessed = policy is not None and unknown is not None and bool(unknown[states].any())
     if policy is not None:
         names = [str(action_names[int(policy[s])]) if action_names else str(int(policy[s])) for s in states]
+        if unknown is not None:
+            names = ["?" if unknown[s] else name for s, name in zip(states, names, strict=True)]
         columns.append(("action", names, "<"))
     shown = ["-" if np.isnan(values[s]) else f"{values[s]:.{digits}f}" for s in states]
     columns.append(("value", shown, ">"))
@@ -174,6 +189,8 @@ def state_table(
         lines.append(f"... {hidden} more states not shown")
     if "-" in shown:
         lines.append("(- : no estimate, the state was never visited)")
+    if guessed:
+        lines.append("(? : never visited in training, so the action is a guess)")
     return "\n".join(lines)
 
 
@@ -189,10 +206,11 @@ def blackjack_index(player_sum: int, dealer: int, usable_ace: int) -> int:
     return (player_sum * 11 + dealer) * 2 + usable_ace
 
 
-def blackjack_policy_text(policy: np.ndarray) -> str:
+def blackjack_policy_text(policy: np.ndarray, unknown: np.ndarray | None = None) -> str:
     """A Blackjack policy as Sutton & Barto's Figure 5.2: `S` stick (0), `H` hit (1), for player sums 21..12.
 
-    Two blocks, "usable ace" and "no usable ace"; columns are the dealer's showing card A, 2 .. 10.
+    Two blocks, "usable ace" and "no usable ace"; columns are the dealer's showing card A, 2 .. 10. A hand
+    where the mask `unknown` is set (never visited in training: its action is a guess) shows `?`.
     """
     policy = np.asarray(policy)
     if policy.shape != (BLACKJACK_STATES,):
@@ -200,20 +218,28 @@ def blackjack_policy_text(policy: np.ndarray) -> str:
             f"a Blackjack-v1 policy must have shape ({BLACKJACK_STATES},) (32 sums x 11 dealer cards x 2), "
             f"got {policy.shape}"
         )
+    if unknown is not None and np.shape(unknown) != (BLACKJACK_STATES,):
+        raise ValueError(f"unknown must have shape ({BLACKJACK_STATES},), got {np.shape(unknown)}")
+    marks = np.zeros(BLACKJACK_STATES, dtype=bool) if unknown is None else np.asarray(unknown, dtype=bool)
     header = "sum" + "".join(f"{'A' if d == 1 else d:>3}" for d in BLACKJACK_DEALER)
     blocks = []
+    guessed = False
     for ace, name in ((1, "usable ace"), (0, "no usable ace")):
         lines = [name, header]
         for total in BLACKJACK_SUMS:
             row = f"{total:>3}"
             for dealer in BLACKJACK_DEALER:
-                action = policy[blackjack_index(total, dealer, ace)]
+                state = blackjack_index(total, dealer, ace)
+                action = policy[state]
                 if action not in (0, 1):
                     raise ValueError(
                         f"Blackjack actions are 0 (stick) and 1 (hit); the policy has {action!r} at "
                         f"(player sum {total}, dealer {dealer}, usable ace {ace})"
                     )
-                row += f"{'S' if action == 0 else 'H':>3}"
+                guessed = guessed or bool(marks[state])
+                row += f"{'?' if marks[state] else 'S' if action == 0 else 'H':>3}"
             lines.append(row)
         blocks.append("\n".join(lines))
+    if guessed:
+        blocks.append("(? : never visited in training, so the action is a guess)")
     return "\n\n".join(blocks)

@@ -16,12 +16,13 @@ Note: Gymnasium 1.4 registers Blackjack-v1 with ``sab=True``; the real env these
 
 from __future__ import annotations
 
+from functools import cache
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.envs.toy_text.blackjack import draw_card
 from stable_baselines3.common.vec_env import DummyVecEnv
-from test_mc_control import dealer_outcomes, hit_value, optimal_value, stick_value
 
 from envs.blackjack_vec_env import BlackjackVecEnv
 from sb3_mc import blackjack_model as bm
@@ -30,6 +31,49 @@ from sb3_mc.common.tabular_spaces import StateIndexer
 
 FIG_5_3_STATE = (13, 2, 1)
 HARD, SOFT = 0, 1
+
+
+# Blackjack-v1 rules (sab=False, natural=False), infinite deck: cards 1-9 with probability 1/13, 10 with 4/13.
+CARD_P = {c: (4 / 13 if c == 10 else 1 / 13) for c in range(1, 11)}
+
+
+def hand_total(raw: int, ace: bool) -> int:
+    return raw + 10 if ace and raw + 10 <= 21 else raw
+
+
+@cache
+def dealer_outcomes(raw: int, ace: bool) -> tuple:
+    """Distribution of the dealer's final score (0 = bust) from `raw` points: draws to 17, stands on soft 17."""
+    total = hand_total(raw, ace)
+    if total >= 17:
+        return (((total if total <= 21 else 0), 1.0),)
+    out: dict = {}
+    for card, p in CARD_P.items():
+        for score, q in dealer_outcomes(raw + card, ace or card == 1):
+            out[score] = out.get(score, 0.0) + p * q
+    return tuple(out.items())
+
+
+def stick_value(player_total: int, dealer_card: int) -> float:
+    value = 0.0
+    for hidden, p in CARD_P.items():
+        for score, q in dealer_outcomes(dealer_card + hidden, dealer_card == 1 or hidden == 1):
+            value += p * q * ((player_total > score) - (player_total < score))
+    return value
+
+
+@cache
+def optimal_value(raw: int, ace: bool, dealer_card: int) -> float:
+    total = hand_total(raw, ace)
+    return max(stick_value(total, dealer_card), hit_value(raw, ace, dealer_card))
+
+
+def hit_value(raw: int, ace: bool, dealer_card: int) -> float:
+    value = 0.0
+    for card, p in CARD_P.items():
+        new_raw, new_ace = raw + card, ace or card == 1
+        value += p * (-1.0 if hand_total(new_raw, new_ace) > 21 else optimal_value(new_raw, new_ace, dealer_card))
+    return value
 
 
 @pytest.fixture(scope="module")
@@ -290,17 +334,54 @@ def test_model_matches_the_real_env(action, hand, card):
 
 
 # ------------------------------------------------------------------------------------- rules
-def test_check_rules_accepts_only_natural_false_sab_false():
-    bm.check_rules(gym.make("Blackjack-v1", sab=False))
-    bm.check_rules(DummyVecEnv([lambda: gym.make("Blackjack-v1", sab=False)]))
-    bm.check_rules(BlackjackVecEnv(2))
-    with pytest.raises(ValueError, match="sab=True"):
-        bm.check_rules(gym.make("Blackjack-v1"))  # Gymnasium 1.4 registers Blackjack-v1 with sab=True
-    with pytest.raises(ValueError, match="sab=True"):
-        bm.check_rules(DummyVecEnv([lambda: gym.make("Blackjack-v1", sab=True)]))
-    with pytest.raises(ValueError, match="natural=True"):
-        bm.check_rules(gym.make("Blackjack-v1", sab=False, natural=True))
-    with pytest.raises(ValueError, match="natural=True"):
-        bm.check_rules(DummyVecEnv([lambda: gym.make("Blackjack-v1", sab=False, natural=True)]))
+def test_rules_of_reads_the_settings():
+    assert bm.rules_of(gym.make("Blackjack-v1")) == bm.Rules(sab=True)  # Gymnasium registers it with sab=True
+    assert bm.rules_of(gym.make("Blackjack-v1", sab=False)) == bm.Rules()
+    assert bm.rules_of(gym.make("Blackjack-v1", sab=False, natural=True)) == bm.Rules(natural=True)
+    assert bm.rules_of(DummyVecEnv([lambda: gym.make("Blackjack-v1", sab=False)])) == bm.Rules()
+    assert bm.rules_of(BlackjackVecEnv(2)) == bm.Rules(sab=True)
+    assert bm.rules_of(BlackjackVecEnv(2, sab=False, natural=True)) == bm.Rules(natural=True)
     with pytest.raises(ValueError, match="not a Blackjack env"):
-        bm.check_rules(gym.make("FrozenLake-v1"))
+        bm.rules_of(gym.make("FrozenLake-v1"))
+
+
+def test_start_values_under_every_rule_set():
+    # The rules change only what a dealt natural earns by sticking; the optimal policy is the same.
+    optimum = dp.policy_iteration(bm.blackjack_tabular_model())
+    assert bm.policy_start_value(optimum.policy) == pytest.approx(-0.0465560, abs=1e-7)  # sab=False
+    sab = bm.policy_start_value(optimum.policy, bm.Rules(sab=True))  # gym.make("Blackjack-v1")
+    assert sab == pytest.approx(-0.0431131, abs=1e-7)
+    assert bm.policy_start_value(optimum.policy, bm.Rules(natural=True)) == pytest.approx(-0.0257292, abs=1e-7)
+    # by hand: a natural (probability 2 * 1/13 * 4/13) against an ace or a ten sometimes meets the dealer's natural
+    p_natural = 2 * (1 / 13) * (4 / 13)
+    assert bm.natural_stick_value(1, bm.Rules(sab=True)) == pytest.approx(1 - 4 / 13)
+    assert bm.natural_stick_value(10, bm.Rules(sab=True)) == pytest.approx(1 - 1 / 13)
+    assert bm.natural_stick_value(5, bm.Rules(sab=True)) == 1.0
+    gain = sum(
+        (1 / 13 if c < 10 else 4 / 13)
+        * (bm.natural_stick_value(c, bm.Rules(sab=True)) - bm.natural_stick_value(c, bm.Rules()))
+        for c in range(1, 11)
+    )
+    assert sab - bm.policy_start_value(optimum.policy) == pytest.approx(p_natural * gain, abs=1e-12)
+    with pytest.raises(ValueError, match="depends on the policy"):
+        bm.start_value(optimum.V, rules=bm.Rules(sab=True))
+
+
+@pytest.mark.parametrize("sab, natural", [(True, False), (False, False), (False, True)])
+def test_dealt_naturals_pay_as_the_real_env_and_the_model_say(sab, natural):
+    # The real env's own rules, on a natural (A+10) dealt by hand against a chosen dealer card.
+    from gymnasium.envs.toy_text.blackjack import draw_card
+
+    rules = bm.Rules(sab=sab, natural=natural)
+    env = gym.make("Blackjack-v1", sab=sab, natural=natural)
+    env.reset(seed=11)
+    base = env.unwrapped
+    for card in (1, 6, 10):
+        rewards = []
+        for _ in range(3000):
+            env.reset()
+            base.player, base.dealer = [1, 10], [card, draw_card(base.np_random)]
+            rewards.append(env.step(bm.STICK)[1])
+        got = np.array(rewards)
+        sigma = max(got.std(), 0.05) / np.sqrt(got.size)
+        assert abs(got.mean() - bm.natural_stick_value(card, rules)) < 4.5 * sigma, (card, got.mean())

@@ -174,7 +174,7 @@ def test_evaluate_policy_with_the_optimal_policy():
             TablePolicy(optimum.policy), env, n_eval_episodes=4_000, return_episode_rewards=True
         )
     assert len(returns) == 4_000 and min(lengths) >= 1 and set(returns) <= {-1.0, 0.0, 1.0}
-    expected = bm.start_value(optimum.V)
+    expected = bm.policy_start_value(optimum.policy, bm.Rules(sab=True))
     assert abs(np.mean(returns) - expected) < 4 * np.std(returns) / np.sqrt(len(returns))
 
 
@@ -195,14 +195,14 @@ def test_invalid_n_envs(n_envs):
 def test_get_attr_env_method_env_is_wrapped():
     env = BlackjackVecEnv(3, seed=0, start_states=[FIG_5_3_STATE])
     assert env.get_attr("render_mode") == [None] * 3 and env.render_mode is None
-    assert env.get_attr("natural") == env.get_attr("sab") == [False] * 3
+    assert env.get_attr("natural") == [False] * 3 and env.get_attr("sab") == [True] * 3  # Blackjack-v1's default
     assert env.get_attr("exploring_starts", indices=[0, 2]) == [False, False]
     assert env.get_attr("start_states", indices=1) == [[FIG_5_3_STATE]]
     env.reset()
     assert env.get_attr("observation") == [FIG_5_3_STATE] * 3
     obs, *_ = env.step(np.array([HIT, HIT, STICK]))
     assert env.get_attr("observation", indices=[0, 1]) == [tuple(int(p[i]) for p in obs) for i in (0, 1)]
-    assert env.env_method("get_wrapper_attr", "sab", indices=[2]) == [False]
+    assert env.env_method("get_wrapper_attr", "sab", indices=[2]) == [True]
     with pytest.raises(AttributeError, match="card lists"):
         env.get_attr("player")
     with pytest.raises(AttributeError, match="start_states"):
@@ -212,7 +212,7 @@ def test_get_attr_env_method_env_is_wrapped():
     assert env.env_is_wrapped(Monitor) == [True] * 3
     assert env.env_is_wrapped(gym.Wrapper) == [False] * 3
     assert env.env_is_wrapped(ExploringStarts, indices=[0]) == [False]
-    bm.check_rules(env)
+    assert bm.rules_of(env) == bm.Rules(sab=True)
     np.testing.assert_array_equal(dp.value_iteration(env).V, dp.value_iteration(bm.blackjack_model()).V)  # env.P
 
 
@@ -265,10 +265,31 @@ def test_figure_5_3_state_value_by_playing():
     assert abs(rewards.mean() - exact) < 4 * rewards.std() / np.sqrt(rewards.size)
 
 
-def test_optimal_policy_from_the_deal_by_playing():
+@pytest.mark.parametrize("sab, natural", [(True, False), (False, False), (False, True)])
+def test_optimal_policy_from_the_deal_by_playing(sab, natural):
     optimum = dp.policy_iteration(bm.blackjack_tabular_model())
-    rewards = play(BlackjackVecEnv(2048, seed=9), optimum.policy, 200_000)
-    assert abs(rewards.mean() - bm.start_value(optimum.V)) < 4 * rewards.std() / np.sqrt(rewards.size)
+    rewards = play(BlackjackVecEnv(2048, seed=9, sab=sab, natural=natural), optimum.policy, 200_000)
+    expected = bm.policy_start_value(optimum.policy, bm.Rules(sab=sab, natural=natural))
+    assert abs(rewards.mean() - expected) < 4 * rewards.std() / np.sqrt(rewards.size)
+
+
+@pytest.mark.parametrize("sab, natural", [(True, False), (False, False), (False, True)])
+def test_dealt_naturals_pay_by_the_rules(sab, natural):
+    # Only a dealt natural that sticks at once pays by `sab` / `natural`: checked per dealer card.
+    rules = bm.Rules(sab=sab, natural=natural)
+    env = BlackjackVecEnv(200_000, seed=13, sab=sab, natural=natural)
+    player_sum, card, ace = env.reset()
+    natural_hand = (player_sum == 21) & (ace == 1)
+    _, rewards, dones, _ = env.step(np.zeros(env.num_envs, dtype=int))
+    assert dones.all()
+    for c in (1, 6, 10):
+        got = rewards[natural_hand & (card == c)].astype(np.float64)
+        sigma = max(got.std(), 0.05) / np.sqrt(got.size)
+        assert got.size > 500 and abs(got.mean() - bm.natural_stick_value(c, rules)) < 4.5 * sigma
+    chosen = BlackjackVecEnv(20_000, seed=14, start_states=[(21, 6, 1)], sab=sab, natural=natural)
+    chosen.reset()
+    _, rewards, _, _ = chosen.step(np.zeros(chosen.num_envs, dtype=int))
+    assert rewards.max() <= 1.0  # a chosen soft 21 is a hand reached in play: never a natural's 1.5
 
 
 @pytest.mark.parametrize(

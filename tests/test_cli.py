@@ -1,7 +1,10 @@
-"""The sb3-mc command line: train, show, evaluate, and one-line errors for bad input."""
+"""The sb3-mc command line: train, show, evaluate, gym packages, unvisited states, one-line errors for bad input."""
 
+import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,9 +12,22 @@ import pytest
 from sb3_mc import MonteCarloControl, MonteCarloPrediction
 from sb3_mc.cli import main
 
+TESTS = Path(__file__).resolve().parent
+# The tests folder on PYTHONPATH makes `foreign_env_package` (gym-classics2's envs) importable, not imported.
+FOREIGN_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))}
+WALK = ["--epsilon", "0.1", "--no-exploring-starts", "--n-envs", "8", "--seed", "0", "--no-progress"]
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_mc", *args], capture_output=True, text=True, timeout=300)
+
+def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sb3_mc", *args], capture_output=True, text=True, timeout=300, env=env)
+
+
+def one_error_line(result: subprocess.CompletedProcess) -> str:
+    """The only line on stderr of a failed command (no traceback), which exited with code 2."""
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    return lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -126,14 +142,15 @@ def test_env_kwargs_and_other_envs(tmp_path, capsys):
         (["train", "--env", "GridWorld4x3-v0", "--gamma", "2"], "gamma must be in (0, 1]"),
         (["show", "/no/such/model.zip"], "no such file"),
         (["evaluate", "/no/such/model"], "no such file"),
+        (["train", "--env", "19Walk-v0"], "pass --gym-packages MODULE, or give the id as MODULE:19Walk-v0"),
+        (["train", "--env", "no_such_module:Walk-v0"], "env id 'no_such_module:Walk-v0': cannot import its module"),
+        (["train", "--env", "foreign_env_package:NoWalk-v0"], "importing 'foreign_env_package' does not register"),
+        (["train", "--env", "19Walk-v0", "--gym-packages", "no_such_module"], "cannot import gym package"),
     ],
 )
-def test_bad_input_gives_one_line_and_a_non_zero_exit(args, message):
-    result = run_cli(*args)
-    assert result.returncode != 0
-    assert "Traceback" not in result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and message in lines[0]
+def test_bad_input_gives_one_line_and_exit_code_2(args, message):
+    result = run_cli(*args, env=FOREIGN_ENV)  # foreign_env_package can be imported, but nothing imports it here
+    assert message in one_error_line(result)
 
 
 def test_a_file_that_is_not_a_model(tmp_path):
@@ -141,3 +158,131 @@ def test_a_file_that_is_not_a_model(tmp_path):
     bogus.write_bytes(b"not a zip at all")
     result = run_cli("show", str(bogus))
     assert result.returncode != 0 and "Traceback" not in result.stderr and "not a" in result.stderr
+
+
+# --------------------------------------------------------------------------------------- gym packages
+@pytest.fixture(scope="module")
+def walk_model(tmp_path_factory) -> tuple[str, subprocess.CompletedProcess]:
+    """gym-classics2's 19Walk-v0, trained in a fresh process that knows the env only through --gym-packages."""
+    path = str(tmp_path_factory.mktemp("walk") / "walk19")
+    result = run_cli(
+        *["train", "--env", "19Walk-v0", "--gym-packages", "foreign_env_package", *WALK, "--timesteps", "100000"],
+        *["--save", path],  # no time limit of its own: training cuts looping episodes, evaluation ends them too
+        env=FOREIGN_ENV,
+    )
+    return path, result
+
+
+def test_train_imports_the_gym_packages_and_records_them_on_the_model(walk_model):
+    path, result = walk_model
+    assert result.returncode == 0, result.stderr
+    assert "training MonteCarloControl on 19Walk-v0 (8 envs)" in result.stdout
+    model = MonteCarloControl.load(path)
+    assert model.env_id == "19Walk-v0" and model.gym_packages == ["foreign_env_package"]
+
+
+def test_show_and_evaluate_import_the_recorded_gym_packages_by_themselves(walk_model):
+    path, _ = walk_model
+    shown = run_cli("show", path, env=FOREIGN_ENV)
+    assert shown.returncode == 0, shown.stderr
+    rows = [line.split() for line in shown.stdout.splitlines() if re.match(r"^\d+\s+(\d+|\?)\s", line)]
+    assert "MonteCarloControl on 19Walk-v0" in shown.stdout and [int(row[0]) for row in rows] == list(range(19))
+    evaluated = run_cli("evaluate", path, "--episodes", "20", env=FOREIGN_ENV)
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert float(evaluated.stdout.split("mean return ")[1].split()[0]) > 0.9  # right from the middle: +1
+
+
+def test_a_recorded_gym_package_that_does_not_import_is_one_line(walk_model):
+    path, _ = walk_model
+    line = one_error_line(run_cli("show", path))  # without the tests folder on PYTHONPATH
+    assert "cannot import gym package 'foreign_env_package'" in line and "recorded in" in line
+
+
+def test_a_module_colon_id_needs_no_gym_packages(tmp_path):
+    path = str(tmp_path / "walk19")
+    env_id = "foreign_env_package:19Walk-v0"
+    trained = run_cli(
+        *["train", "--env", env_id, *WALK, "--timesteps", "20000", "--save", path],
+        env=FOREIGN_ENV,
+    )
+    assert trained.returncode == 0, trained.stderr
+    model = MonteCarloControl.load(path)
+    assert model.env_id == env_id and model.gym_packages == []
+    evaluated = run_cli("evaluate", path, "--episodes", "5", env=FOREIGN_ENV)
+    assert evaluated.returncode == 0 and f"{env_id}: mean return" in evaluated.stdout, evaluated.stderr
+
+
+def test_the_envs_module_id_is_still_a_grid_world(capsys):
+    from envs import GridWorldVecEnv
+    from sb3_mc.cli import make_train_env
+
+    assert isinstance(make_train_env("envs:GridWorld4x3-v0", {}, 4, 0, True), GridWorldVecEnv)
+    code = main(["train", "--env", "envs:GridWorld4x3-v0", "--n-envs", "16", "--timesteps", "20000", "--no-progress"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "on envs:GridWorld4x3-v0 (16 envs)" in out and "optimal policy (dynamic programming)" in out
+
+
+# ---------------------------------------------------------------------------------- unvisited states
+WALLED = '{"rows": 3, "cols": 3, "obstacles": [[0, 1], [1, 0]], "terminals": [[0, 2, 1.0]], "start": [2, 0]}'
+
+
+def train_briefly(path: Path, *args: str) -> MonteCarloControl:
+    assert main(["train", *args, "--no-exploring-starts", "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    return MonteCarloControl.load(path)
+
+
+def test_show_marks_a_free_cell_training_never_reached(tmp_path, capsys):
+    path = tmp_path / "walled"
+    train_briefly(path, "--env", "GridWorld-v0", "--env-kwargs", WALLED, "--n-envs", "8", "--timesteps", "20000")
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    picture = out.split("learned policy")[1].splitlines()[1:4]
+    assert picture[0].split()[:3] == ["?", "#", "*"]  # (0, 0) is walled in by obstacles
+    assert "?" not in " ".join(picture[1:])
+    assert "1 of 6 free cells were never visited in training; their actions are guesses" in out
+    assert main(["evaluate", str(path), "--episodes", "20"]) == 0
+    assert "never visited" not in capsys.readouterr().out  # no episode from the start can reach (0, 0)
+
+
+def test_evaluate_says_when_it_meets_states_never_visited(tmp_path, capsys):
+    path = tmp_path / "untrained"
+    model = train_briefly(path, "--env", "GridWorld4x3-v0", "--n-envs", "4", "--timesteps", "100")
+    assert not model.visited.any()  # no episode has ended: every action is the random initial one
+    out = capsys.readouterr().out
+    assert "? ? ? *" in out and "9 of 9 free cells were never visited in training" in out
+    with pytest.warns(UserWarning, match="never visited"):  # the model's own warning is not hidden
+        assert main(["evaluate", str(path), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"the evaluation met \d+ states? never visited in training .*guesses", out)
+
+
+def test_the_state_table_lists_every_reachable_state_and_marks_the_unvisited(tmp_path, capsys):
+    path = tmp_path / "lake"
+    model = train_briefly(path, "--env", "FrozenLake-v1", "--n-envs", "4", "--timesteps", "300")
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    reachable = [0, 1, 2, 3, 4, 6, 8, 9, 10, 13, 14]  # not the holes 5, 7, 11, 12, nor the goal 15
+    never = [s for s in reachable if not model.visited[s]]
+    assert never, "300 steps from the start should leave part of the lake unexplored"
+    rows = {int(line.split()[0]): line.split()[1] for line in out.splitlines() if re.match(r"^\d+\s+(\d+|\?)\s", line)}
+    assert sorted(rows) == reachable
+    assert [s for s in reachable if rows[s] == "?"] == never
+    assert f"{len(never)} of 11 states were never visited in training; their actions are guesses" in out
+
+
+def test_the_blackjack_chart_marks_hands_never_visited(tmp_path, capsys):
+    from sb3_mc.text import BLACKJACK_DEALER, BLACKJACK_SUMS, blackjack_index
+
+    model = train_briefly(tmp_path / "bj", "--env", "Blackjack-v1", "--n-envs", "4", "--timesteps", "300")
+    out = capsys.readouterr().out
+    usable, plain = (block.split("\n\n")[0].splitlines()[1:] for block in out.split("usable ace\n")[1:3])
+    for ace, rows in ((1, usable), (0, plain)):
+        for total, row in zip(BLACKJACK_SUMS, rows, strict=True):
+            marks = row.split()[1:]
+            expected = [not model.visited[blackjack_index(total, d, ace)] for d in BLACKJACK_DEALER]
+            assert [mark == "?" for mark in marks] == expected
+    assert any("?" in row for row in usable + plain) and any("S" in row or "H" in row for row in usable + plain)
+    assert re.search(r"\d+ of 280 states were never visited in training", out)

@@ -6,6 +6,9 @@ import argparse
 import csv
 import importlib.util
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -14,7 +17,7 @@ import pytest
 from gymnasium import spaces
 
 import envs
-from sb3_mc.cli import CliError
+from sb3_mc.cli_common import CliError
 from sb3_mc.compare import COLUMNS, DEFAULT_CONFIG, OneHotEncoder, OneHotObservation, one_hot_space
 from sb3_mc.compare.cli import add_parser, build_parser, main, run_compare_command
 from sb3_mc.compare.report import CsvWriter, read_rows
@@ -26,6 +29,9 @@ ENV = "GridWorld4x3-v0"
 # mc ppo dqn on the 4x3 world, 1 seed, 2,000 steps, a checkpoint every 1,000: 2 rows per run
 SMALL = ["--env", ENV, "--seeds", "1", "--timesteps", "2000", "--eval-every", "1000", "--eval-episodes", "10"]
 WALL = "wall_time_s"
+TESTS = Path(__file__).resolve().parent
+# The tests folder on PYTHONPATH makes `foreign_env_package` (gym-classics2's envs) importable, not imported.
+FOREIGN_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))}
 
 
 def compare(out: Path, *extra: str) -> int:
@@ -116,7 +122,13 @@ def test_metrics_of_the_optimal_and_of_a_near_optimal_policy():
     assert lake.optimal_value == pytest.approx(14 / 17)  # 0.8235, the known undiscounted success rate
     value, best, _ = lake.model_metrics(lake.optimal_policy)
     assert value == pytest.approx(best, abs=1e-12)
-    assert not Evaluator("Blackjack-v1", {}, gamma=1.0, eval_episodes=5, eval_seed=0).has_model
+    # Blackjack-v1 has no P, but its exact model does: values from Gymnasium's own deal and rules (sab=True)
+    blackjack = Evaluator("Blackjack-v1", {}, gamma=1.0, eval_episodes=5, eval_seed=0)
+    assert blackjack.has_model and blackjack.optimal_value == pytest.approx(-0.0431131, abs=1e-6)
+    assert blackjack.states.size == 280  # the hands a player can hold
+    stick_always = np.zeros(blackjack.n_states, dtype=np.int64)
+    value, best, fraction = blackjack.model_metrics(stick_always)
+    assert value < best - 0.1 and 0.2 < fraction < 0.6
 
 
 def test_csv_rows_are_written_as_runs_finish(tmp_path):
@@ -198,9 +210,11 @@ def test_a_crashing_run_is_reported_and_the_others_kept(tmp_path, capsys):
 
 
 def test_model_less_env_leaves_the_value_columns_empty(tmp_path):
-    out = tmp_path / "bj"
-    args = ["--env", "Blackjack-v1", "--algos", "mc", "--seeds", "1", "--timesteps", "400", "--eval-every", "200"]
-    assert compare(out, *args, "--eval-episodes", "10", "--workers", "1") == 0
+    # gym-classics2's walk has a model of its own kind, not Gymnasium's P: no exact values, the returns compare
+    out = tmp_path / "walk"
+    args = ["--env", "19Walk-v0", "--gym-packages", "foreign_env_package", "--algos", "mc", "--seeds", "1"]
+    args += ["--timesteps", "400", "--eval-every", "200", "--eval-episodes", "10", "--workers", "1"]
+    assert compare(out, *args) == 0
     with (out / "runs.csv").open(newline="") as file:
         raw = list(csv.DictReader(file))
     assert len(raw) == 2
@@ -211,6 +225,19 @@ def test_model_less_env_leaves_the_value_columns_empty(tmp_path):
     assert "no model" in (out / "summary.md").read_text()
 
 
+def test_blackjack_is_judged_exactly(tmp_path):
+    out = tmp_path / "bj"
+    args = ["--env", "Blackjack-v1", "--algos", "mc", "--seeds", "1", "--timesteps", "400", "--eval-every", "200"]
+    assert compare(out, *args, "--eval-episodes", "10", "--workers", "1") == 0
+    with (out / "runs.csv").open(newline="") as file:
+        raw = list(csv.DictReader(file))
+    assert len(raw) == 2
+    for row in raw:
+        assert float(row["optimal_value"]) == pytest.approx(-0.0431, abs=1e-3)  # gamma 0.999, Blackjack-v1's rules
+        assert float(row["policy_value"]) <= float(row["optimal_value"]) + 1e-12
+        assert 0.0 <= float(row["optimal_action_fraction"]) <= 1.0
+
+
 # ------------------------------------------------------------------------------------------ bad input
 @pytest.mark.parametrize(
     ("argv", "message"),
@@ -219,6 +246,10 @@ def test_model_less_env_leaves_the_value_columns_empty(tmp_path):
         (["--env", "CartPole-v1", "--algos", "mc"], "cannot compare on CartPole-v1"),
         (["--env", "NoSuchEnv-v0"], "unknown env id"),
         (["--env", ENV, "--env-kwargs", "[1]"], "JSON object"),
+        (["--env", "NoSuchEnv-v0"], "pass --gym-packages MODULE, or give the id as MODULE:NoSuchEnv-v0"),
+        (["--env", "no_such_module:Walk-v0"], "cannot import its module 'no_such_module'"),
+        (["--env", "envs:NoSuchWorld-v0"], "importing 'envs' does not register 'NoSuchWorld-v0'"),
+        (["--env", ENV, "--gym-packages", "no_such_module"], "cannot import gym package 'no_such_module'"),
     ],
 )
 def test_bad_input_raises_cli_error(argv, message, tmp_path):
@@ -253,6 +284,56 @@ def test_main_prints_one_line_and_add_parser_wires_the_subcommand(capsys, tmp_pa
     add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["compare", "--env", ENV, "--timesteps", "10", "--out", "x", "--algos", "mc"])
     assert args.func is run_compare_command and args.algos == ["mc"] and args.backend == "local"
+
+
+# -------------------------------------------------------------------------------------- gym packages
+def test_spawned_workers_import_the_gym_packages(tmp_path):
+    """19Walk-v0 is known to the workers only because each run imports --gym-packages itself."""
+    out = tmp_path / "walk"
+    walk = ["--env", "19Walk-v0", "--gym-packages", "foreign_env_package"]  # no time limit: evaluations get one
+    budget = ["--algos", "mc", "--seeds", "2", "--timesteps", "1000", "--eval-every", "500", "--eval-episodes", "2"]
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sb3_mc",
+            "compare",
+            *walk,
+            *budget,
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=FOREIGN_ENV,
+    )
+    assert result.returncode == 0, result.stderr
+    rows = read_rows(out / "runs.csv")
+    assert len(rows) == 2 * 2 and {r["seed"] for r in rows} == {0, 1}
+    assert "gym packages: `foreign_env_package`" in (out / "summary.md").read_text()
+
+
+def test_a_module_colon_id_in_a_run(tmp_path):
+    out = tmp_path / "qualified"
+    args = ["--env", f"envs:{ENV}", "--algos", "mc", "--seeds", "1", "--timesteps", "1000", "--eval-every", "500"]
+    assert compare(out, *args, "--eval-episodes", "5", "--workers", "1") == 0
+    rows = read_rows(out / "runs.csv")
+    assert len(rows) == 2 and rows[0]["optimal_value"] == pytest.approx(0.7404, abs=1e-4)
+
+
+def test_compare_does_not_import_the_sb3_mc_command_line():
+    check = (
+        "import sys; from sb3_mc.compare.cli import main; "
+        "code = main(['--env', 'NoSuchEnv-v0', '--timesteps', '10', '--out', 'x']); "
+        "print(code, 'sb3_mc.cli' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=300)
+    assert result.stdout.split() == ["2", "False"], result.stderr
+    assert result.stderr.startswith("sb3-mc compare: error: unknown env id 'NoSuchEnv-v0'")
 
 
 # ----------------------------------------------------------------------------------------------- Ray

@@ -15,7 +15,6 @@ from __future__ import annotations
 import os
 import warnings
 import zipfile
-from functools import cache
 
 import gymnasium as gym
 import numpy as np
@@ -34,10 +33,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger, configure
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from envs import GridWorldEnv, GridWorldVecEnv
+from envs.blackjack_vec_env import BlackjackVecEnv
 from sb3_mc import ExploringStarts, MonteCarloControl, TabularPolicy, dp
+from sb3_mc import blackjack_model as bm
 from sb3_mc.common.episode_log import EpisodeBatch
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -1001,205 +1002,59 @@ def test_frozen_lake_converges():
     assert value > optimum - 0.05
 
 
-# Blackjack-v1 rules (sab=False, natural=False), infinite deck: cards 1-9 with probability 1/13, 10 with 4/13.
-CARD_P = {c: (4 / 13 if c == 10 else 1 / 13) for c in range(1, 11)}
-
-
-def hand_total(raw: int, ace: bool) -> int:
-    return raw + 10 if ace and raw + 10 <= 21 else raw
-
-
-@cache
-def dealer_outcomes(raw: int, ace: bool) -> tuple:
-    """Distribution of the dealer's final score (0 = bust) from `raw` points: draws to 17, stands on soft 17."""
-    total = hand_total(raw, ace)
-    if total >= 17:
-        return (((total if total <= 21 else 0), 1.0),)
-    out: dict = {}
-    for card, p in CARD_P.items():
-        for score, q in dealer_outcomes(raw + card, ace or card == 1):
-            out[score] = out.get(score, 0.0) + p * q
-    return tuple(out.items())
-
-
-def stick_value(player_total: int, dealer_card: int) -> float:
-    value = 0.0
-    for hidden, p in CARD_P.items():
-        for score, q in dealer_outcomes(dealer_card + hidden, dealer_card == 1 or hidden == 1):
-            value += p * q * ((player_total > score) - (player_total < score))
-    return value
-
-
-@cache
-def optimal_value(raw: int, ace: bool, dealer_card: int) -> float:
-    total = hand_total(raw, ace)
-    return max(stick_value(total, dealer_card), hit_value(raw, ace, dealer_card))
-
-
-def hit_value(raw: int, ace: bool, dealer_card: int) -> float:
-    value = 0.0
-    for card, p in CARD_P.items():
-        new_raw, new_ace = raw + card, ace or card == 1
-        value += p * (-1.0 if hand_total(new_raw, new_ace) > 21 else optimal_value(new_raw, new_ace, dealer_card))
-    return value
-
-
-class NumpyBlackjackVecEnv(VecEnv):
-    """Blackjack-v1's rules for many tables at once in numpy, with Example 5.3's exploring starts.
-
-    The real Blackjack-v1 steps at about 10,000 steps/s here; the 1,000,000 steps used below would take well over
-    a minute, this takes two seconds. `test_blackjack_real_env_*` checks the real env on a small budget.
-    """
-
-    exploring_starts = True
-    render_mode = None
-
-    def __init__(self, n_envs: int, seed: int | None = None) -> None:
-        obs_space = spaces.Tuple((spaces.Discrete(32), spaces.Discrete(11), spaces.Discrete(2)))
-        super().__init__(n_envs, obs_space, spaces.Discrete(2))
-        self._rng = np.random.default_rng(seed)
-        self._pending_seed: int | None = None
-        self.raw = np.zeros(n_envs, dtype=np.int64)
-        self.ace = np.zeros(n_envs, dtype=bool)
-        self.show = np.zeros(n_envs, dtype=np.int64)
-        self.hidden = np.zeros(n_envs, dtype=np.int64)
-        self._actions = np.zeros(n_envs, dtype=np.int64)
-
-    def _cards(self, k: int) -> np.ndarray:
-        return np.minimum(self._rng.integers(1, 14, size=k), 10)
-
-    def _deal(self, idx: np.ndarray) -> None:
-        total = self._rng.integers(12, 22, size=idx.size)
-        ace = self._rng.integers(0, 2, size=idx.size).astype(bool)
-        self.raw[idx] = total - 10 * ace
-        self.ace[idx] = ace
-        self.show[idx] = self._rng.integers(1, 11, size=idx.size)
-        self.hidden[idx] = self._cards(idx.size)
-
-    def _obs(self) -> tuple:
-        usable = self.ace & (self.raw + 10 <= 21)
-        return self.raw + 10 * usable, self.show.copy(), usable.astype(np.int64)
-
-    def seed(self, seed: int | None = None) -> list:
-        self._pending_seed = seed
-        return [seed] * self.num_envs
-
-    def reset(self):
-        if self._pending_seed is not None:
-            self._rng = np.random.default_rng(self._pending_seed)
-            self._pending_seed = None
-        self._deal(np.arange(self.num_envs))
-        return self._obs()
-
-    def step_async(self, actions) -> None:
-        self._actions = np.asarray(actions).reshape(-1)
-
-    def step_wait(self):
-        n = self.num_envs
-        rewards = np.zeros(n, dtype=np.float32)
-        dones = np.zeros(n, dtype=bool)
-        hitting = np.flatnonzero(self._actions == 1)
-        if hitting.size:
-            cards = self._cards(hitting.size)
-            self.raw[hitting] += cards
-            self.ace[hitting] |= cards == 1
-            bust = hitting[self.raw[hitting] > 21]
-            rewards[bust] = -1.0
-            dones[bust] = True
-        sticking = np.flatnonzero(self._actions == 0)
-        if sticking.size:
-            player = self._obs()[0][sticking]
-            d_raw = self.show[sticking] + self.hidden[sticking]
-            d_ace = (self.show[sticking] == 1) | (self.hidden[sticking] == 1)
-            while True:
-                d_total = np.where(d_ace & (d_raw + 10 <= 21), d_raw + 10, d_raw)
-                draw = np.flatnonzero(d_total < 17)
-                if draw.size == 0:
-                    break
-                cards = self._cards(draw.size)
-                d_raw[draw] += cards
-                d_ace[draw] |= cards == 1
-            dealer = np.where(d_total > 21, 0, d_total)
-            rewards[sticking] = np.sign(player - dealer)
-            dones[sticking] = True
-        infos = [{} for _ in range(n)]
-        finished = np.flatnonzero(dones)
-        last = self._obs()
-        for i in finished.tolist():
-            infos[i] = {"terminal_observation": tuple(int(p[i]) for p in last), "TimeLimit.truncated": False}
-        if finished.size:
-            self._deal(finished)
-        return self._obs(), rewards, dones, infos
-
-    def close(self) -> None:
-        pass
-
-    def get_attr(self, attr_name, indices=None):
-        return [getattr(self, attr_name)] * self.num_envs
-
-    def set_attr(self, attr_name, value, indices=None):
-        raise AttributeError(attr_name)
-
-    def env_method(self, method_name, *args, indices=None, **kwargs):
-        raise AttributeError(method_name)
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False] * self.num_envs
-
-
-def blackjack_state(player_total: int, dealer_card: int, ace: int) -> int:
-    return player_total * 22 + dealer_card * 2 + ace
-
-
-def test_blackjack_exact_values_match_the_book():
-    # Sanity of the exact reference: sticking on 20 against a 10 is worth about +0.435, and the near-ties the
-    # book's policy hides: 16 vs 10 (hit better by 0.006), 15 vs 10 (0.040), 16 vs 9 (0.034).
-    assert stick_value(20, 10) == pytest.approx(0.435, abs=0.001)
-    assert 0 < hit_value(16, False, 10) - stick_value(16, 10) < 0.01
-    assert 0 < hit_value(15, False, 10) - stick_value(15, 10) < 0.05
-    assert 0 < hit_value(16, False, 9) - stick_value(16, 9) < 0.05
-
-
-def test_blackjack_reaches_the_books_policy():
-    # The textbook's plain sample averages (recency=0): the returns after sticking are stationary, and with them
-    # 1M steps (about 700,000 hands) settle every decision below on ten seeds out of ten (checked: seeds 0-9).
-    model = make_model(NumpyBlackjackVecEnv(512), gamma=1.0, recency=0, seed=0)
+def test_blackjack_exploring_starts_give_a_policy_good_on_the_env_s_own_deal():
+    # Exploring starts over every hand the player can face (hard 4-21, soft 12-21): the greedy policy is judged
+    # exactly on Blackjack-v1's own deal and rules (sab=True, as gym.make has it), where a policy that never saw
+    # the hands of 4-11 would stick on them and lose about 0.135 a hand.
+    model = make_model(BlackjackVecEnv(512, seed=0, exploring_starts=True), gamma=1.0, seed=0)
     model.learn(1_000_000)
-    policy = model.greedy_policy.reshape(32, 11, 2)
-    no_ace = policy[:, :, 0]
-    # Sutton & Barto Fig. 5.2, no usable ace: stick on 20 and 21 against every dealer card ...
-    assert np.all(no_ace[20:22, 1:11] == 0)
-    # ... and hit 12-16 against 7-10, except the near-ties 15 vs 10, 16 vs 9 and 16 vs 10 (gaps < 0.05)
-    hits = no_ace[12:17, 7:11] == 1
-    hits[3, 3] = hits[4, 2] = hits[4, 3] = True
-    assert hits.all(), no_ace[12:17, 7:11]
-    # Q(stick) does not depend on the policy: it matches the exact values, on average very closely
-    errors = [
-        model.q_table[blackjack_state(t, c, a), 0] - stick_value(t, c)
-        for t in range(12, 22)
-        for c in range(1, 11)
-        for a in (0, 1)
-    ]
-    assert abs(np.mean(errors)) < 0.02
-    assert np.max(np.abs(errors)) < 0.2
+    optimum = bm.policy_start_value(bm.FIGURE_5_2_POLICY, bm.Rules(sab=True))
+    assert optimum == pytest.approx(-0.0431, abs=1e-4)
+    learned = bm.policy_start_value(model.greedy_policy, bm.Rules(sab=True))
+    assert learned > optimum - 0.01  # measured: within 0.002 on seeds 0-4
+    assert bm.figure_5_2_agreement(model.greedy_policy) >= 0.9  # Sutton & Barto's Figure 5.2; measured 0.97-0.99
+    hands = [bm.state_index(*hand) for hand in bm.reachable_states()]
+    assert model.visited[hands].all()
+    # Q(stick) does not depend on the policy: it matches the exact values closely on average
+    exact = dp.policy_iteration(bm.blackjack_tabular_model()).Q
+    errors = model.q_table[hands, bm.STICK] - exact[hands, bm.STICK]
+    assert abs(np.mean(errors)) < 0.02 and np.max(np.abs(errors)) < 0.2
 
 
-def test_blackjack_real_env_learns_stick_values():
-    model = make_model("Blackjack-v1", gamma=1.0, seed=0)  # the id gets ExploringStarts (Example 5.3)
+def test_blackjack_real_env_covers_every_hand():
+    model = make_model("Blackjack-v1", gamma=1.0, seed=0)  # the id gets ExploringStarts
     assert model.env.env_is_wrapped(ExploringStarts) == [True]
     model.learn(20_000)
-    counts = model.visit_counts.reshape(32, 11, 2, 2)
-    assert np.all(counts[12:22, 1:11, :, :].sum(axis=-1) > 0)  # every start state of Example 5.3 was played
-    assert counts[:4].sum() == 0 and counts[:, 0].sum() == 0  # impossible sums and dealer card 0
-    n_stick, errors = [], []
-    for t in range(12, 22):
-        for c in range(1, 11):
-            for a in (0, 1):
-                s = blackjack_state(t, c, a)
-                if model.visit_counts[s, 0]:
-                    n_stick.append(model.visit_counts[s, 0])
-                    errors.append(model.q_table[s, 0] - stick_value(t, c))
-    # the real env and the exact model agree: the pooled error of Q(stick) is small
-    assert len(errors) > 150
-    assert abs(np.average(errors, weights=n_stick)) < 0.05
-    assert np.all(model.greedy_policy.reshape(32, 11, 2)[21, 1:11, :] == 0)  # never hit on 21
+    hands = [bm.state_index(*hand) for hand in bm.reachable_states()]
+    assert model.visited[hands].all()  # all 280 hands were played, the low sums 4-11 included
+    assert model.visit_counts.sum() == model.visit_counts[hands].sum()  # and nothing that cannot occur
+    # 20k steps already beat the policy that never saw the low sums (-0.135), measured -0.066 to -0.081
+    assert bm.policy_start_value(model.greedy_policy, bm.Rules(sab=True)) > -0.11
+    exact = dp.policy_iteration(bm.blackjack_tabular_model()).Q
+    seen = [s for s in hands if model.visit_counts[s, bm.STICK]]
+    errors = model.q_table[seen, bm.STICK] - exact[seen, bm.STICK]
+    assert abs(np.average(errors, weights=model.visit_counts[seen, bm.STICK])) < 0.05  # real env = exact model
+    assert np.all(model.greedy_policy[[bm.state_index(21, d, a) for d in range(1, 11) for a in (0, 1)]] == 0)
+
+
+def test_states_never_visited_are_visible_and_predict_says_so_once():
+    model = make_model(gym.make("FrozenLake-v1"), exploring_starts=False, epsilon=0.0, seed=0)
+    assert not model.visited.any()
+    model.learn(300)
+    visited = model.visited
+    assert visited.shape == (16,) and visited.dtype == np.bool_
+    np.testing.assert_array_equal(visited, model.visit_counts.sum(axis=1) > 0)
+    unvisited = int(np.flatnonzero(~visited)[0])
+    expected = rf"state {unvisited} \(index {unvisited}\), which training never visited"
+    with pytest.warns(UserWarning, match=expected) as record:
+        action, _ = model.predict(unvisited, deterministic=True)
+    assert action == model.greedy_policy[unvisited]  # it still answers, with the greedy table's guess
+    assert "model.visited" in str(record[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict(np.flatnonzero(~visited), deterministic=True)  # once per model
+    fresh = make_model(gym.make("FrozenLake-v1"), exploring_starts=False, epsilon=0.1, seed=0)
+    fresh.learn(2_000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fresh.predict(np.flatnonzero(fresh.visited), deterministic=True)  # visited states: no warning

@@ -40,6 +40,7 @@ class EpisodeLog:
         self._oldest = 0
         self._pending: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
         self.n_pending = 0
+        self.pending_steps = 0
 
     def clear(self) -> None:
         """Forget every running and pending episode (the env was reset)."""
@@ -48,6 +49,7 @@ class EpisodeLog:
         self._oldest = 0
         self._pending.clear()
         self.n_pending = 0
+        self.pending_steps = 0
 
     def lengths(self) -> np.ndarray:
         """Steps taken so far in each env's running episode."""
@@ -96,6 +98,7 @@ class EpisodeLog:
         """The running episodes of `envs` end with the last appended step; their next episodes start now."""
         self._pending.append((envs, self.start[envs], self.t, truncated))
         self.n_pending += envs.size
+        self.pending_steps += int(self.t * envs.size - self.start[envs].sum())
         self.start[envs] = self.t
 
     def pop_pending(self) -> tuple[EpisodeBatch, np.ndarray]:
@@ -110,6 +113,7 @@ class EpisodeLog:
             truncated = np.concatenate([p[3] for p in self._pending])
         self._pending.clear()
         self.n_pending = 0
+        self.pending_steps = 0
         lengths = ends - starts
         longest = int(lengths.max()) if lengths.size else 0
         steps = np.arange(longest)[:, None]

@@ -29,9 +29,11 @@ from sb3_mc.common.time_limits import check_max_episode_steps, episode_cut
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
 
-# Episodes gathered per update by default: as many as there are envs, at most 16 (one update per episode with a
-# single env, so that the first update does not wait for 16 long episodes of a looping initial policy).
-AUTO_EPISODES_PER_UPDATE = 16
+# Learning waits for this many finished episodes (episodes_per_update=None), or for this many of their steps,
+# whichever comes first: short episodes are learnt from in batches, a long one (the looping policies early in
+# training) at once, so that the policy acting next has learnt from it.
+DEFAULT_EPISODES_PER_UPDATE = 16
+STEPS_PER_UPDATE = 1024
 
 
 def check_unit_interval(name: str, value: float, low_open: bool, allow_zero: bool = False) -> float:
@@ -303,7 +305,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         n_envs = self.env.num_envs
-        self._episodes_per_update = self.episodes_per_update or min(AUTO_EPISODES_PER_UPDATE, n_envs)
+        self._episodes_per_update = self.episodes_per_update or DEFAULT_EPISODES_PER_UPDATE
         if env_was_reset or self._log is None or self._log.n_envs != n_envs:
             self._log = EpisodeLog(n_envs)
             self._at_start = np.ones(n_envs, dtype=bool)
@@ -373,7 +375,9 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._episode_num += finished.size
         self._episodes_seen += finished.size
         self._log.end(finished, truncated)
-        if self._log.n_pending >= self._episodes_per_update:
+        if self._log.n_pending >= self._episodes_per_update or (
+            self.episodes_per_update is None and self._log.pending_steps >= STEPS_PER_UPDATE
+        ):
             self._flush()
 
     def _flush(self) -> None:

@@ -6,14 +6,17 @@ windy grid worlds) a deterministic greedy policy that loops never ends its episo
 policy that reaches its goal needs far fewer: a shortest path visits each state at most once) and learns
 from the cut as from a time limit. The return of a loop is what drives the greedy policy out of it (a cost
 per step makes it bad; with rewards of 0 the actions tried in the loop lose their place to untried ones).
-An env that has a time limit of its own keeps it and is not cut.
+An env that has a time limit of its own keeps it and is not cut. Evaluation envs made by the command line
+get a TimeLimit of the same length (`with_time_limit`), so that evaluating a looping policy ends too.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import TimeLimit
 
 AUTO_STEPS_PER_STATE = 2
 AUTO_MIN_STEPS = 100
@@ -49,10 +52,29 @@ def env_time_limit(env: Any) -> int | None:
     return None
 
 
+def auto_steps(n_states: int) -> int:
+    """The "auto" cut: `AUTO_STEPS_PER_STATE` steps per state, within [AUTO_MIN_STEPS, AUTO_MAX_STEPS]."""
+    return int(np.clip(AUTO_STEPS_PER_STATE * n_states, AUTO_MIN_STEPS, AUTO_MAX_STEPS))
+
+
+def with_time_limit(env: gym.Env) -> gym.Env:
+    """`env` with a TimeLimit of `auto_steps` if it has none: an evaluation of a looping policy must end too."""
+    wrapped = env
+    while isinstance(wrapped, gym.Wrapper):
+        if isinstance(wrapped, TimeLimit):
+            return env
+        wrapped = wrapped.env
+    if env.spec is not None and env.spec.max_episode_steps is not None:
+        return env
+    from sb3_mc.common.tabular_spaces import StateIndexer
+
+    return TimeLimit(env, max_episode_steps=auto_steps(StateIndexer(env.observation_space).n_states))
+
+
 def episode_cut(setting: int | str | None, env: Any, n_states: int) -> int | None:
     """The number of steps after which a running episode is learnt from as truncated (None: never)."""
     if setting != "auto":
         return setting  # type: ignore[return-value]
     if env_time_limit(env) is not None:
         return None
-    return int(np.clip(AUTO_STEPS_PER_STATE * n_states, AUTO_MIN_STEPS, AUTO_MAX_STEPS))
+    return auto_steps(n_states)

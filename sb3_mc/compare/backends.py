@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
+from sb3_mc.cli_common import CliError
 from sb3_mc.compare.runs import RunResult, RunSpec, configure_worker, run_one
 
 __all__ = ["BACKENDS", "RAY_HINT", "default_workers", "run_all"]
@@ -76,7 +77,8 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, 
     """Each run a `ray.remote` task (1 CPU each) on the cluster at `address`, or on a local Ray started here.
 
     A local instance gets `workers` CPUs (so at most that many runs at once) and is shut down afterwards; a
-    cluster is left running. The workers must be able to import sb3_mc (install it on the cluster).
+    cluster is left running. The workers must be able to import sb3_mc and the runs' gym packages (install them
+    on the cluster).
     """
     ray = import_ray()
     started = False
@@ -87,8 +89,6 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, 
         try:
             ray.init(**init_kwargs)
         except Exception as error:
-            from sb3_mc.cli import CliError
-
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
             raise CliError(f"cannot start {where}: {type(error).__name__}: {error}") from None
         started = True
@@ -114,8 +114,6 @@ def import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        from sb3_mc.cli import CliError
-
         raise CliError(f"--backend ray needs Ray, which is not installed: {RAY_HINT}") from None
     return ray
 

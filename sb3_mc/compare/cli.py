@@ -2,6 +2,9 @@
 
     sb3-mc compare --env GridWorld4x3-v0 --algos mc ppo dqn --seeds 3 --timesteps 200000 --out runs/compare
 
+An env that another package registers is named as with `train`: `--gym-packages MODULE` (this process and
+every run import MODULE first: local workers and Ray tasks are fresh processes) or `--env MODULE:ID`.
+
 `add_parser(subparsers)` adds the subcommand to an argparse parser (`func=run_compare_command`);
 `python -m sb3_mc.compare ...` runs the same command on its own.
 
@@ -27,7 +30,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_mc.compare.runs import ALGOS, DEFAULT_CONFIG, RunResult, RunSpec, merge_config
+from sb3_mc.cli_common import (
+    CliError,
+    add_env_arguments,
+    check_env_id,
+    import_packages,
+    merge_packages,
+    parse_env_kwargs,
+    run_command,
+)
+from sb3_mc.compare import backends, report
+from sb3_mc.compare.runs import ALGOS, DEFAULT_CONFIG, Evaluator, RunResult, RunSpec, merge_config
 
 __all__ = ["add_arguments", "add_parser", "build_parser", "load_config", "main", "run_compare_command"]
 
@@ -66,7 +79,11 @@ def _positive_int(text: str) -> int:
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The options of `compare` (used by the sb3-mc subcommand and by `python -m sb3_mc.compare`)."""
-    parser.add_argument("--env", required=True, help="a tabular env id (GridWorld4x3-v0, FrozenLake-v1, Blackjack-v1)")
+    add_env_arguments(
+        parser,
+        "a tabular env id (GridWorld4x3-v0, FrozenLake-v1, Blackjack-v1)",
+        "; every run imports them too (workers are fresh processes)",
+    )
     parser.add_argument(
         "--algos", nargs="+", default=list(ALGOS), metavar="ALGO", help=f"algorithms among {', '.join(ALGOS)}"
     )
@@ -112,16 +129,13 @@ def build_parser(prog: str = "python -m sb3_mc.compare") -> argparse.ArgumentPar
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m sb3_mc.compare`: `sb3-mc compare` with the command line's error handling."""
-    from sb3_mc.cli import main as sb3_mc_main
-
-    return sb3_mc_main(["compare", *(sys.argv[1:] if argv is None else argv)])
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    return run_command(args)
 
 
 # -------------------------------------------------------------------------------------------- config
 def load_config(path: str | None) -> dict[str, Any]:
     """The YAML config file as a dict ({} without a file), checked for shape; CliError when it is wrong."""
-    from sb3_mc.cli import CliError
-
     if path is None:
         return {}
     file = Path(path)
@@ -148,8 +162,6 @@ def load_config(path: str | None) -> dict[str, Any]:
 
 def check_config(config: dict[str, Any], algos: list[str]) -> float:
     """Validate the merged config (the parts the parent process can check); return gamma."""
-    from sb3_mc.cli import CliError
-
     try:
         gamma = float(config["gamma"])
     except (TypeError, ValueError):
@@ -183,8 +195,6 @@ def used_config(config: dict[str, Any], algos: list[str]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------- command
 def _check_algos(algos: list[str]) -> list[str]:
-    from sb3_mc.cli import CliError
-
     chosen: list[str] = []
     for algo in algos:
         name = algo.lower()
@@ -199,9 +209,6 @@ def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episo
     """The parent's evaluator: checks that the env is tabular and gives the optimum for the summary."""
     import warnings
 
-    from sb3_mc.cli import CliError
-    from sb3_mc.compare.runs import Evaluator
-
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
@@ -213,12 +220,12 @@ def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episo
 def run_compare_command(args: argparse.Namespace) -> int:
     """Run the comparison described by parsed `compare` arguments; 0 if every run finished, 1 if some failed.
 
-    Raises sb3_mc.cli.CliError for bad input (unknown algorithm or env, a non-tabular env, a bad config).
+    Raises sb3_mc.cli_common.CliError for bad input (unknown algorithm, env or gym package, a non-tabular env, a
+    bad config).
     """
-    from sb3_mc.cli import CliError, check_env_id, parse_env_kwargs
-    from sb3_mc.compare import backends, report
-
     algos = _check_algos(list(args.algos))
+    gym_packages = merge_packages(args.gym_packages)
+    import_packages(gym_packages)
     check_env_id(args.env)
     env_kwargs = parse_env_kwargs(args.env_kwargs)
     config = merge_config(load_config(args.config))
@@ -251,6 +258,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
             eval_episodes=int(args.eval_episodes),
             gamma=gamma,
             settings=dict(config[algo]),
+            gym_packages=tuple(gym_packages),
         )
         for algo in algos
         for seed in seeds
@@ -261,6 +269,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
     settings = report.Settings(
         env_id=args.env,
         env_kwargs=env_kwargs,
+        gym_packages=gym_packages,
         algos=algos,
         seeds=seeds,
         timesteps=timesteps,

@@ -238,6 +238,7 @@ class Settings:
     config: dict[str, Any]
     config_file: str | None = None
     optimal_value: float | None = None
+    gym_packages: list[str] = field(default_factory=list)
 
 
 def _num(value: float, digits: int = 4) -> str:
@@ -337,6 +338,8 @@ def summary_markdown(
     lines += ["## Settings", ""]
     kwargs = settings.env_kwargs or {}
     lines.append(f"- env: `{settings.env_id}`" + (f", kwargs `{kwargs}`" if kwargs else ""))
+    if settings.gym_packages:
+        lines.append(f"- gym packages: {', '.join(f'`{package}`' for package in settings.gym_packages)}")
     lines.append(f"- algorithms: {', '.join(settings.algos)}")
     lines.append(f"- seeds: {', '.join(str(s) for s in settings.seeds)} ({n_seeds} per algorithm)")
     lines.append(f"- timesteps per run: {settings.timesteps:,}; checkpoint every {settings.eval_every:,} env steps")

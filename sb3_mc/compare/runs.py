@@ -19,7 +19,9 @@ end of training):
   separate, plain env (``eval_episodes`` episodes, seeded with ``seed + EVAL_SEED_OFFSET`` at every checkpoint,
   so every checkpoint sees the same env randomness).
 
-The three model-based columns are empty (NaN) for envs without a model (Blackjack-v1).
+The three model-based columns are empty (NaN) for envs without a model. Blackjack-v1 has none of its own, but
+its exact model is `sb3_mc.blackjack_model` (values from Gymnasium's deal under the env's `sab` / `natural` rules,
+the share over the 280 hands a player can hold).
 
 The greedy policy is a table: for MonteCarloControl its ``greedy_policy``; for PPO and DQN the deterministic
 ``predict`` of the one-hot observation of every state. The returns are measured by ``evaluate_policy`` with a
@@ -171,6 +173,7 @@ class RunSpec:
     eval_episodes: int
     gamma: float
     settings: dict[str, Any]  # the algorithm's config section: n_envs, reward_scale and constructor arguments
+    gym_packages: tuple[str, ...] = ()  # imported by run_one first: workers are fresh processes
 
     @property
     def n_envs(self) -> int:
@@ -194,11 +197,6 @@ class RunResult:
 
 
 # ------------------------------------------------------------------------------------------- envs
-def _is_grid_world(env_id: str) -> bool:
-    entry = gym.spec(env_id).entry_point
-    return isinstance(entry, str) and entry.startswith("envs.grid_world")
-
-
 def make_training_env(spec: RunSpec):
     """The VecEnv a run trains on.
 
@@ -209,13 +207,13 @@ def make_training_env(spec: RunSpec):
     from stable_baselines3.common.env_util import make_vec_env
 
     import envs  # noqa: F401  (registers the grid worlds)
-    from sb3_mc.common.exploring_starts import make_env
+    from sb3_mc.common.exploring_starts import is_grid_world_id, make_env
     from sb3_mc.compare.one_hot import OneHotObservation
 
     env_id, env_kwargs = spec.env_id, dict(spec.env_kwargs)
     if spec.algo == "mc":
         exploring = bool(spec.settings.get("exploring_starts", True))
-        if _is_grid_world(env_id):
+        if is_grid_world_id(env_id):
             from envs import GridWorldVecEnv
 
             kwargs = {"exploring_starts": True, **env_kwargs} if exploring else env_kwargs
@@ -306,6 +304,17 @@ class TablePredictor:
         return self.actions[self.indexer.index_batch(observation)], None
 
 
+def _blackjack_rules(env: gym.Env):
+    """Blackjack-v1's rules when `env` plays Blackjack (its exact model is `sb3_mc.blackjack_model`), else None."""
+    from gymnasium.envs.toy_text.blackjack import BlackjackEnv
+
+    if not isinstance(env.unwrapped, BlackjackEnv):
+        return None
+    from sb3_mc import blackjack_model as bm
+
+    return bm.rules_of(env)
+
+
 class Evaluator:
     """The checkpoint metrics of one env: the DP optimum (if the env has a model) and the seeded eval env.
 
@@ -330,27 +339,45 @@ class Evaluator:
         self.action_start = int(probe.action_space.start)
         self.encoder = OneHotEncoder(probe.observation_space)
         self._one_hot_states: np.ndarray | None = None
+        self.blackjack_rules = _blackjack_rules(probe)
         self.model = self._tabular_model(probe)
         if self.model is not None:
-            from sb3_mc.dp import policy_evaluation
+            if self.blackjack_rules is None:
+                self.start = start_distribution(probe, self.n_states)
+                self.states = evaluated_states(probe, self.start)
+            else:
+                from sb3_mc import blackjack_model as bm
 
-            self.start = start_distribution(probe, self.n_states)
-            self.states = evaluated_states(probe, self.start)
+                self.start = bm.initial_distribution()
+                self.states = np.array([bm.state_index(*hand) for hand in bm.reachable_states()])
             solution = self._solve()
             self.q_star = solution.Q
             self.optimal_policy = solution.policy  # not argmax Q*: at gamma = 1 a zero-cost loop can tie with it
-            self.optimal_value = self._start_value(policy_evaluation(self.model, self.optimal_policy, self.gamma))
+            self.optimal_value = self.policy_value(self.optimal_policy)
         probe.close()
         self._eval_env = None
 
-    @staticmethod
-    def _tabular_model(env: gym.Env):
+    def _tabular_model(self, env: gym.Env):
         from sb3_mc.dp import tabular_model
 
+        if self.blackjack_rules is not None:
+            from sb3_mc import blackjack_model as bm
+
+            return bm.blackjack_tabular_model()
         try:
             return tabular_model(env)
         except ValueError:
             return None
+
+    def policy_value(self, table: np.ndarray) -> float:
+        """The exact value of a deterministic policy from the env's own start distribution."""
+        from sb3_mc.dp import policy_evaluation
+
+        if self.blackjack_rules is not None:
+            from sb3_mc import blackjack_model as bm
+
+            return bm.policy_start_value(table, self.blackjack_rules, self.gamma)
+        return self._start_value(policy_evaluation(self.model, table, self.gamma))
 
     def _solve(self):
         from sb3_mc.dp import policy_iteration, value_iteration
@@ -389,9 +416,8 @@ class Evaluator:
         """(policy_value, optimal_value, optimal_action_fraction); NaNs without a model."""
         if self.model is None:
             return float("nan"), float("nan"), float("nan")
-        from sb3_mc.dp import policy_evaluation
 
-        value = self._start_value(policy_evaluation(self.model, table, self.gamma))
+        value = self.policy_value(table)
         q = self.q_star[self.states]
         chosen = q[np.arange(self.states.size), table[self.states]]
         optimal = chosen >= q.max(axis=1) - TIE_TOL
@@ -402,9 +428,11 @@ class Evaluator:
         from stable_baselines3.common.monitor import Monitor
         from stable_baselines3.common.vec_env import DummyVecEnv
 
+        from sb3_mc.common.time_limits import with_time_limit
+
         env_id, kwargs = self.env_id, self.env_kwargs
         n = min(self.eval_episodes, 8)
-        return DummyVecEnv([lambda: Monitor(gym.make(env_id, **kwargs)) for _ in range(n)])
+        return DummyVecEnv([lambda: Monitor(with_time_limit(gym.make(env_id, **kwargs))) for _ in range(n)])
 
     def eval_returns(self, table: np.ndarray) -> tuple[float, float]:
         """Mean and std of the return of the greedy table, by `evaluate_policy` on the seeded eval env."""
@@ -492,15 +520,19 @@ def configure_worker() -> None:
 def run_one(spec: RunSpec) -> RunResult:
     """Train one (algorithm, seed) run and return its checkpoint rows, or the error that stopped it.
 
+    Its gym packages are imported first, so that a bare env id of theirs is known in a fresh worker process.
     It never raises for a failing run: the error string and traceback are in the result, and its rows are
     dropped (a comparison keeps only the runs that finished).
     """
     import warnings
 
+    from sb3_mc.common.env_ids import import_gym_packages
+
     configure_worker()
     began = time.perf_counter()
     evaluator = None
     try:
+        import_gym_packages(spec.gym_packages)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             evaluator = Evaluator(

@@ -73,8 +73,8 @@ class MonteCarloControl(TabularMonteCarlo):
         a greedy policy that loops in such an env would otherwise never end an episode, and Monte Carlo learns
         only from episodes that end. None never cuts
     :param episodes_per_update: evaluate and improve once at least this many episodes have finished since the
-        last update; None means as many as there are envs, at most 16 (1 is the textbook's update after every
-        episode)
+        last update; None means 16, or fewer once their steps add up to 1024 (a long episode of a looping policy
+        is learnt from at once); 1 is the textbook's update after every episode
     :param policy_kwargs: extra arguments of the policy (`q_init`: initial Q value)
     :param stats_window_size: episodes averaged for the rollout/ logs
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
@@ -169,6 +169,11 @@ class MonteCarloControl(TabularMonteCarlo):
         return self.policy.counts
 
     @property
+    def visited(self) -> np.ndarray:
+        """Whether any return has reached the state, (n_states,) bool: elsewhere the greedy action is a guess."""
+        return self.policy.visited
+
+    @property
     def greedy_policy(self) -> np.ndarray:
         """The greedy action of every state (0-based), (n_states,) int64; a view."""
         return self.policy.greedy
@@ -217,8 +222,7 @@ class MonteCarloControl(TabularMonteCarlo):
         self._last_update_changes = int(switch.sum())
 
     def _record_train_stats(self) -> None:
-        visited = self._n.sum(axis=1) > 0
-        self.logger.record("train/states_visited", int(visited.sum()))
+        self.logger.record("train/states_visited", int(self.visited.sum()))
         self.logger.record("train/pairs_visited", int(np.count_nonzero(self._n)))
         self.logger.record("train/policy_changes", self._last_update_changes)
         if callable(self.epsilon) or self.exploration_rate > 0:

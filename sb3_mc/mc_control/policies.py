@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,7 @@ class TabularPolicy(BasePolicy):
         self.register_buffer("visit_counts", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
         self.register_buffer("greedy_actions", th.zeros(self.n_states, dtype=th.int64))
         self._rng = np.random.default_rng()
+        self._unvisited_warned = False
 
     # ------------------------------------------------------------------------------- numpy views
     @property
@@ -70,6 +72,11 @@ class TabularPolicy(BasePolicy):
     @property
     def greedy(self) -> np.ndarray:
         return self.greedy_actions.numpy()
+
+    @property
+    def visited(self) -> np.ndarray:
+        """States any return has reached, (n_states,) bool."""
+        return self.counts.sum(axis=1) > 0
 
     def seed(self, seed: int | None) -> None:
         """Seed the generator used for epsilon-soft actions in `predict`."""
@@ -95,10 +102,29 @@ class TabularPolicy(BasePolicy):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """SB3's predict, in numpy: shape `()` for one observation, `(n,)` for a batch, and no recurrent state."""
         states, vectorized = self.indexer.index(observation)
+        if not self._unvisited_warned:
+            self._warn_if_unvisited(states)
         actions = self.act(states, deterministic) + self.action_start
         if not vectorized:
             return actions.reshape(()), None
         return actions, None
+
+    def _warn_if_unvisited(self, states: np.ndarray) -> None:
+        """Say once that an action was asked for a state no return has reached (its greedy action is a guess)."""
+        counts = self.counts[states].sum(axis=1)
+        if np.all(counts > 0):
+            return
+        self._unvisited_warned = True
+        state = int(states[np.flatnonzero(counts == 0)[0]])
+        warnings.warn(
+            f"predict() was asked for the action of state {self.indexer.observation(state)!r} (index {state}), which "
+            f"training never visited: its action ({int(self.greedy[state]) + self.action_start}) is a random guess. "
+            f"{int(np.count_nonzero(~self.visited))} of {self.n_states} states are unvisited (model.visited); "
+            "train longer, or randomise the starts (sb3_mc.ExploringStarts) so that every state the env can be in "
+            "is visited",
+            UserWarning,
+            stacklevel=4,
+        )
 
     def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
         states = observation.to(th.int64).reshape(-1).cpu().numpy()

@@ -44,8 +44,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
     :param max_episode_steps: an episode still running after this many steps is learnt from as truncated and its
         env starts anew; "auto" (default) cuts only in envs without a time limit of their own, after 2 steps per
         state (at least 100); None never cuts
-    :param episodes_per_update: average once this many episodes have finished (None: as many as there are envs,
-        at most 16)
+    :param episodes_per_update: average once this many episodes have finished (None: 16, or fewer once they
+        hold 1024 steps)
     :param stats_window_size: episodes averaged for the rollout/ logs
     :param tensorboard_log: tensorboard log folder
     :param verbose: 0 silent, 1 logs
@@ -156,6 +156,11 @@ class MonteCarloPrediction(TabularMonteCarlo):
     def visit_counts(self) -> np.ndarray:
         """Returns averaged into each V(s), (n_states,) int64; a view."""
         return self.policy.counts
+
+    @property
+    def visited(self) -> np.ndarray:
+        """Whether any return has reached the state, (n_states,) bool: elsewhere `values` is NaN."""
+        return self.policy.counts > 0
 
     # ----------------------------------------------------------------------------------- acting
     def _actions_for(self, obs: Any, states: np.ndarray) -> np.ndarray:
