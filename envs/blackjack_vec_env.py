@@ -8,16 +8,19 @@ in numpy over all tables at once.
 
 from __future__ import annotations
 
+import dataclasses
 import operator
-import time
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from envs.copy_view import CopyView
+from envs.native_vec_env import NativeVecEnv
+from envs.running_info import RUNNING_INFO
 from sb3_mc.blackjack_model import (
     N_STATES,
     OBSERVATION_SPACE,
@@ -33,17 +36,8 @@ ALLOWED_STARTS = (
     "(sum, dealer card, usable ace) with a hard sum 4-21 and usable ace 0 or a soft sum 12-21 and usable ace 1, "
     "and a dealer card 1 (ace) to 10"
 )
-_SHARED_ATTRS = (
-    "natural",
-    "sab",
-    "render_mode",
-    "exploring_starts",
-    "start_states",
-    "initial_state_distrib",
-    "observation_space",
-    "action_space",
-)
-_PER_COPY_ATTRS = ("observation",)
+_START_SETTINGS = ("exploring_starts", "start_states", "initial_state_distrib")
+_RULES_AND_SETTINGS = frozenset({"natural", "sab", "P", "observation_space", "action_space", *_START_SETTINGS})
 _REACHABLE = frozenset(reachable_states())
 
 
@@ -68,7 +62,33 @@ def _start_arrays(states: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray
     return sums - 10 * aces, aces.astype(bool), cards
 
 
-class BlackjackVecEnv(VecEnv):
+class BlackjackTable(CopyView, gym.Env):
+    """Table `index` of a `BlackjackVecEnv` as a scalar env: what `get_attr`, `set_attr`, `env_method` act on.
+
+    Its own `observation` (the hand: settable to any hand the player can hold, which the table then plays on
+    from); the rules and settings all tables share (`sab`, `natural`, `exploring_starts`, `start_states`,
+    `initial_state_distrib`, `P`, the spaces), read-only; any new attribute for this table only. The tables
+    are not drawn: `render` is refused.
+    """
+
+    per_copy = ("observation",)
+
+    @property
+    def observation(self) -> Observation:
+        return self._vec._observation_of(self._index)
+
+    @observation.setter
+    def observation(self, obs: Observation) -> None:
+        self._vec._place(self._index, obs)
+
+    def render(self) -> None:
+        raise NotImplementedError(
+            f"render: BlackjackVecEnv draws no tables (its render_mode is None), so table {self._index} has no "
+            "picture; read its hand with get_attr('observation', indices=...)"
+        )
+
+
+class BlackjackVecEnv(NativeVecEnv):
     """`n_envs` Blackjack-v1 tables stepped together, as DummyVecEnv does.
 
     Observations are Blackjack-v1's ``(player sum, dealer's showing card, usable ace)``; a batch is a tuple of
@@ -84,6 +104,10 @@ class BlackjackVecEnv(VecEnv):
     always drawn from the deck. ``set_options({"start": (13, 2, 1)})`` fixes the start of the next
     explicit ``reset()`` only.
 
+    ``get_attr``, ``set_attr`` and ``env_method`` act on each table as a scalar env (``BlackjackTable``): its
+    ``observation`` (``set_attr("observation", (13, 2, 1), indices=[0])`` gives table 0 that hand now), the
+    rules and settings all tables share (read-only), and attributes of its own.
+
     :param n_envs: number of tables
     :param seed: seed of the random generator (the same seed gives the same trajectories)
     :param exploring_starts: start uniformly in every state the agent can face
@@ -93,7 +117,9 @@ class BlackjackVecEnv(VecEnv):
     :param natural: Blackjack-v1's `natural` (ignored with `sab`): a dealt natural's win pays 1.5
     """
 
-    render_mode = None
+    view_class = BlackjackTable
+    action_legend = "0 stick, 1 hit"
+    world_names = _RULES_AND_SETTINGS
     max_episode_steps = None  # no time limit: a hand ends on its own within 18 steps (2+2, then 17 aces)
 
     def __init__(
@@ -109,8 +135,6 @@ class BlackjackVecEnv(VecEnv):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
         self.sab, self.natural = bool(sab), bool(natural)
-        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         if exploring_starts and start_states is not None:
             raise ValueError("give exploring_starts=True (all 280 states) or start_states=[...], not both")
         self.exploring_starts = bool(exploring_starts)
@@ -122,9 +146,7 @@ class BlackjackVecEnv(VecEnv):
         else:
             self._start_distribution = np.bincount([state_index(*obs) for obs in pool], minlength=N_STATES) / len(pool)
         self._start_distribution.setflags(write=False)
-        super().__init__(int(n_envs), OBSERVATION_SPACE, spaces.Discrete(2))
-        self._rng = np.random.default_rng(seed)
-        self._pending_seed: int | None = None
+        super().__init__(n_envs, OBSERVATION_SPACE, spaces.Discrete(2), seed)
         n = self.num_envs
         self._raw = np.zeros(n, dtype=np.int64)  # player's total with aces counted 1
         self._has_ace = np.zeros(n, dtype=bool)
@@ -133,7 +155,6 @@ class BlackjackVecEnv(VecEnv):
         self._natural = np.zeros(n, dtype=bool)  # the player holds a dealt natural (A+10) and has not hit
         self._length = np.zeros(n, dtype=np.int64)
         self._actions = np.zeros(n, dtype=np.int64)
-        self._t_start = time.time()
         self._deal(np.arange(n))
 
     @staticmethod
@@ -184,7 +205,7 @@ class BlackjackVecEnv(VecEnv):
         self._hidden[idx] = self._cards(k)
         self._length[idx] = 0
 
-    def _observation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _observations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         usable = self._has_ace & (self._raw <= 11)
         return self._raw + 10 * usable, self._show.copy(), usable.astype(np.int64)
 
@@ -192,41 +213,16 @@ class BlackjackVecEnv(VecEnv):
         usable = int(self._has_ace[i] and self._raw[i] <= 11)
         return int(self._raw[i]) + 10 * usable, int(self._show[i]), usable
 
-    # -------------------------------------------------------------------------------------- stepping
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Reseed the generator at the next `reset()` (as SB3's VecEnvs do)."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._pending_seed = int(seed)
-        return [self._pending_seed + i for i in range(self.num_envs)]
-
-    def reset(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._pending_seed is not None:
-            self._rng = np.random.default_rng(self._pending_seed)
-            self._pending_seed = None
+    def _start_all(self) -> None:
         self._deal(np.arange(self.num_envs))
-        for i, options in enumerate(self._options):
-            if options and options.get("start") is not None:
-                raw, has_ace, show = _start_arrays([check_start_state(options["start"])])
-                self._raw[i], self._has_ace[i], self._show[i] = raw[0], has_ace[0], show[0]
-                self._natural[i] = False
-        self._reset_options()
-        self._reset_seeds()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._observation()
 
-    def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions)
-        if actions.shape not in ((self.num_envs,), (self.num_envs, 1)):
-            raise ValueError(f"expected {self.num_envs} actions (shape ({self.num_envs},)), got shape {actions.shape}")
-        actions = actions.reshape(self.num_envs)
-        if actions.dtype.kind not in "iub" and not np.all(actions == np.floor(actions)):
-            raise ValueError("actions must be integers: 0 stick, 1 hit")
-        actions = actions.astype(np.int64, copy=False)
-        if actions.min() < 0 or actions.max() > 1:
-            raise ValueError(f"actions must be 0 (stick) or 1 (hit), got {actions[(actions < 0) | (actions > 1)][:5]}")
-        self._actions = actions
+    def _place(self, index: int, start: Any) -> None:
+        """Give table `index` the hand `start` (a hand reached in play, never a dealt natural)."""
+        raw, has_ace, show = _start_arrays([check_start_state(start)])
+        self._raw[index], self._has_ace[index], self._show[index] = raw[0], has_ace[0], show[0]
+        self._natural[index] = False
 
+    # -------------------------------------------------------------------------------------- stepping
     def _dealer_scores(self, idx: np.ndarray) -> np.ndarray:
         """Play out the dealers of tables `idx` together: draw while below 17 (soft 17 stands); 0 = bust."""
         raw = self._show[idx] + self._hidden[idx]
@@ -261,84 +257,50 @@ class BlackjackVecEnv(VecEnv):
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         rewards[hit & (self._raw > 21)] = -1.0
         stick = np.flatnonzero(~hit)
-        player_sum, show, usable = self._observation()
+        player_sum, show, usable = self._observations()
         if stick.size:
             rewards[stick] = np.sign(player_sum[stick] - self._dealer_scores(stick))
             self._pay_naturals(stick, rewards)
         self._natural &= ~hit
         dones = ~hit | (self._raw > 21)
         self._length += 1
-        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": False} for _ in range(self.num_envs)]
+        infos: list[dict[str, Any]] = [RUNNING_INFO] * self.num_envs
         finished = np.flatnonzero(dones)
         if finished.size:
-            t = round(time.time() - self._t_start, 6)
-            for i, s, c, a, r, length in zip(
-                finished.tolist(),
-                player_sum[finished].tolist(),
-                show[finished].tolist(),
-                usable[finished].tolist(),
-                rewards[finished].tolist(),
-                self._length[finished].tolist(),
-                strict=True,
-            ):
-                # every reward before the last is 0, so the return of the hand is its last reward
-                infos[i] = {
-                    "TimeLimit.truncated": False,
-                    "terminal_observation": (s, c, a),
-                    "episode": {"r": r, "l": length, "t": t},
-                }
+            last = zip(player_sum[finished].tolist(), show[finished].tolist(), usable[finished].tolist(), strict=True)
+            # every reward before the last is 0, so the return of the hand is its last reward
+            returns = rewards[finished].tolist()
+            self._finish_infos(infos, finished, last, [False] * finished.size, returns, self._length[finished].tolist())
             self._deal(finished)
-        return self._observation(), rewards, dones, infos
+        return self._observations(), rewards, dones, infos
 
-    # ---------------------------------------------------------------------------- VecEnv plumbing
-    def close(self) -> None:
-        return None
+    # ------------------------------------------------------------------------- what the tables share
+    def _world_value(self, name: str) -> Any:
+        return getattr(self, name)
 
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, (int, np.integer)):
-            return [int(indices)]
-        return [int(i) for i in indices]
+    def _spec(self) -> gym.envs.registration.EnvSpec | None:
+        """Blackjack-v1 with these rules when the tables deal as it does; None with chosen starts (no id has them)."""
+        if self._pool is not None:
+            return None
+        return dataclasses.replace(gym.spec("Blackjack-v1"), kwargs={"sab": self.sab, "natural": self.natural})
 
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """The rules and settings (the same for every table), or each table's current `observation`."""
-        idx = self._indices(indices)
-        if attr_name in _PER_COPY_ATTRS:
-            return [self._observation_of(i) for i in idx]
-        if attr_name in _SHARED_ATTRS:
-            value = getattr(self, attr_name)
-            return [value for _ in idx]
-        raise AttributeError(
-            f"BlackjackVecEnv has no per-table attribute {attr_name!r}: the tables keep their hands as totals "
-            f"in numpy, not as Blackjack-v1's card lists; available: {', '.join(_SHARED_ATTRS + _PER_COPY_ATTRS)}"
+    def _fixed_advice(self, name: str) -> str:
+        if name in _START_SETTINGS:
+            return (
+                "all tables deal by one rule; build BlackjackVecEnv(n_envs, exploring_starts=True) or "
+                "BlackjackVecEnv(n_envs, start_states=[...]) instead, or give tables a hand with "
+                "set_attr('observation', (sum, dealer card, usable ace), indices=...) now or "
+                "set_options({'start': (sum, dealer card, usable ace)}) for the next reset()"
+            )
+        return (
+            f"it is one of the rules and settings all {self.num_envs} tables share; build BlackjackVecEnv(n_envs, "
+            "sab=..., natural=..., exploring_starts=..., start_states=...) with the ones you want"
         )
 
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        raise AttributeError(
-            f"BlackjackVecEnv tables share their rules; set_attr({attr_name!r}) is not supported. To choose start "
-            "states use start_states=[...] or set_options({'start': (sum, dealer card, usable ace)}) before reset()"
-        )
-
-    def env_method(
-        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
-    ) -> list[Any]:
-        """Only `get_wrapper_attr(name)` (what DummyVecEnv's `get_attr` calls), answered as `get_attr`."""
-        if method_name == "get_wrapper_attr":
-            return self.get_attr(*method_args, indices=indices, **method_kwargs)
-        raise AttributeError(
-            f"BlackjackVecEnv has no per-table env to call {method_name!r} on; call reset() / step() on the "
-            "BlackjackVecEnv itself and read attributes with get_attr"
-        )
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        """True only for SB3's Monitor: the tables report Monitor's `info["episode"]` themselves.
-
-        That is what `evaluate_policy` and `EvalCallback` check before trusting episode returns.
-        """
-        from stable_baselines3.common.monitor import Monitor
-
-        wrapped = (
-            isinstance(wrapper_class, type) and issubclass(Monitor, wrapper_class) and wrapper_class is not gym.Wrapper
-        )
-        return [wrapped for _ in self._indices(indices)]
+    def _missing_hint(self, name: str) -> str:
+        if name in ("player", "dealer"):
+            return (
+                ": the tables keep their hands as totals in numpy, not as Blackjack-v1's card lists; a table's hand "
+                "is its 'observation' (sum, dealer card, usable ace)"
+            )
+        return ""

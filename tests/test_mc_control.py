@@ -34,6 +34,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger, configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from world_facts import CORRIDOR
 
 from envs import GridWorldEnv, GridWorldVecEnv
 from envs.blackjack_vec_env import BlackjackVecEnv
@@ -43,15 +44,6 @@ from sb3_mc.common.episode_log import EpisodeBatch
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]
-CORRIDOR = {
-    "rows": 1,
-    "cols": 3,
-    "obstacles": (),
-    "terminals": {(0, 2): 1.0},
-    "step_reward": -0.25,
-    "transition": np.eye(4).tolist(),
-    "start": (0, 0),
-}
 
 
 def corridor_env(max_episode_steps: int = 20) -> gym.Env:
@@ -574,13 +566,10 @@ def test_dummy_vec_env():
 
 
 def test_subproc_vec_env():
+    # SB3's default start method (forkserver here): the workers are fresh interpreters that never imported `envs`,
+    # and the "envs:" id makes gym.make import it there.
     env = make_vec_env(
-        "GridWorld4x3-v0",
-        n_envs=2,
-        seed=0,
-        env_kwargs={"exploring_starts": True},
-        vec_env_cls=SubprocVecEnv,
-        vec_env_kwargs={"start_method": "fork"},
+        "envs:GridWorld4x3-v0", n_envs=2, seed=0, env_kwargs={"exploring_starts": True}, vec_env_cls=SubprocVecEnv
     )
     try:
         with warnings.catch_warnings():

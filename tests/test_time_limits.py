@@ -14,7 +14,8 @@ from stable_baselines3.common.vec_env import VecMonitor
 import envs
 from sb3_mc import ExploringStarts, MonteCarloControl, dp
 from sb3_mc.common.exploring_starts import make_env
-from sb3_mc.common.time_limits import auto_steps, check_max_episode_steps, env_time_limit, episode_cut, with_time_limit
+from sb3_mc.common.hyperparameters import check_max_episode_steps
+from sb3_mc.common.time_limits import auto_steps, env_time_limit, episode_cut, with_time_limit
 
 
 @pytest.mark.parametrize(
@@ -53,7 +54,7 @@ def test_bad_max_episode_steps(bad):
 
 def test_with_time_limit_adds_one_only_where_there_is_none():
     cliff = with_time_limit(gym.make("CliffWalking-v1"))
-    assert isinstance(cliff, gym.wrappers.TimeLimit) and cliff._max_episode_steps == 100
+    assert "TimeLimit" in [c.__name__ for c in type(cliff).__mro__] and cliff._max_episode_steps == 100
     lake = gym.make("FrozenLake-v1")
     assert with_time_limit(lake) is lake
     # a policy that walks into the wall forever: the evaluation still ends, truncated

@@ -19,3 +19,15 @@ DETERMINISTIC_NEXT = {
     10: (6, 11, 10, 9),
     11: (7, 11, 11, 10),
 }
+
+# A 1x3 corridor with deterministic moves: cells 0, 1 and the terminal 2 (+1); every other step pays -0.25
+# (exactly representable in float32, so its returns are exact). UP and DOWN bump into the edge and stay.
+CORRIDOR = {
+    "rows": 1,
+    "cols": 3,
+    "obstacles": (),
+    "terminals": {(0, 2): 1.0},
+    "step_reward": -0.25,
+    "transition": np.eye(4).tolist(),
+    "start": (0, 0),
+}

@@ -1,17 +1,15 @@
-"""Train MonteCarloControl with RL Zoo: the algorithm joins RL Zoo's `ALGOS` under the name "mc".
+"""Train MonteCarloControl with RL Zoo: the same as `python -m sb3_mc.zoo train ...` (or `sb3-mc-zoo train ...`).
 
     python examples/rl_zoo/train_mc.py --algo mc --env GridWorld4x3-v0 --gym-packages envs \
         --conf-file examples/rl_zoo/mc.yml -f runs/zoo
 
-Every other RL Zoo option works as usual (`--eval-freq`, `--seed`, `--tensorboard-log`, `-n`, ...).
+Kept for the commands that name this file; `sb3_mc.zoo` registers "mc" with RL Zoo and runs its train, so every
+RL Zoo option works (`--eval-freq`, `--save-freq`, `-optimize`, `-params`, ...). Enjoy: `python -m sb3_mc.zoo enjoy`.
 """
 
-from rl_zoo3 import ALGOS
-from rl_zoo3.train import train
+import sys
 
-from sb3_mc import MonteCarloControl
-
-ALGOS["mc"] = MonteCarloControl
+from sb3_mc.zoo import main
 
 if __name__ == "__main__":
-    train()
+    sys.exit(main(["train", *sys.argv[1:]]))

@@ -129,3 +129,31 @@ class EpisodeLog:
             envs=envs,
         )
         return batch, truncated
+
+    def running(self) -> dict[str, np.ndarray]:
+        """The steps of the running episodes (no episode may be pending), as arrays to save and `restore`."""
+        if self._pending:
+            raise RuntimeError("pending episodes must be learnt from before the running ones are saved")
+        lengths = self.lengths()
+        longest = int(lengths.max(initial=0))
+        steps = np.arange(longest)[:, None]
+        rows = (self.start[None, :] + steps) % self.capacity
+        cols = np.arange(self.n_envs)[None, :]
+        valid = steps < lengths[None, :]
+        return {
+            "lengths": lengths.copy(),
+            "states": np.where(valid, self.states[rows, cols], 0),
+            "actions": np.where(valid, self.actions[rows, cols], 0),
+            "rewards": np.where(valid, self.rewards[rows, cols], 0.0).astype(np.float32),
+        }
+
+    @classmethod
+    def restore(cls, running: dict[str, np.ndarray]) -> EpisodeLog:
+        """A log whose running episodes are those of `running()` (what a saved model was in the middle of)."""
+        lengths = np.asarray(running["lengths"], dtype=np.int64)
+        longest = int(lengths.max(initial=0))
+        log = cls(lengths.size, capacity=max(256, 2 * longest))
+        for t in range(longest):
+            log.append(running["states"][t], running["actions"][t], running["rewards"][t])
+        log.start[:] = longest - lengths
+        return log

@@ -17,15 +17,23 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_mc.common.averaging import RecencyClock
+from sb3_mc.common.env_ids import qualified_id
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.exploring_starts import make_env, starts_are_random
+from sb3_mc.common.hyperparameters import (
+    HyperparameterError,
+    check_common_hyperparameters,
+    check_flag,
+    check_max_episode_steps,
+)
 from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces, copy_observations, set_observation
-from sb3_mc.common.time_limits import check_max_episode_steps, episode_cut
+from sb3_mc.common.time_limits import episode_cut
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
 
@@ -36,63 +44,25 @@ DEFAULT_EPISODES_PER_UPDATE = 16
 STEPS_PER_UPDATE = 1024
 
 
-def check_unit_interval(name: str, value: float, low_open: bool, allow_zero: bool = False) -> float:
-    """Validate a hyperparameter in (0, 1] (low_open) or [0, 1]; raise ValueError naming it."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    ok = (0.0 < value <= 1.0) if low_open and not allow_zero else (0.0 <= value <= 1.0)
-    if not ok:
-        interval = "(0, 1]" if low_open and not allow_zero else "[0, 1]"
-        raise ValueError(f"{name} must be in {interval}, got {value!r}")
-    return value
-
-
-def _positive_or_none(name: str, value: Any) -> None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
-        raise ValueError(f"{name} must be a positive integer or None, got {value!r}")
-
-
-def check_common_hyperparameters(
-    gamma: float, first_visit: Any, max_episode_steps: Any, episodes_per_update: Any
-) -> None:
-    """Validate the hyperparameters every tabular Monte Carlo algorithm takes; ValueError names the bad one."""
-    check_unit_interval("gamma", gamma, low_open=True)
-    if not isinstance(first_visit, (bool, np.bool_)):
-        raise ValueError(f"first_visit must be True (first-visit MC) or False (every-visit), got {first_visit!r}")
-    check_max_episode_steps(max_episode_steps)
-    _positive_or_none("episodes_per_update", episodes_per_update)
-
-
-def check_averaging(alpha: Any, recency: Any) -> tuple[float | None, int]:
-    """Validate alpha (None or in (0, 1]) and recency (integer 0..20); return them normalised."""
-    alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
-    if isinstance(recency, bool) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
-        raise ValueError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
-    return alpha, int(recency)
-
-
-def check_flag(name: str, value: Any) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
-
-
-def check_non_negative(name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}") from None
-    if not (number >= 0.0 and np.isfinite(number)):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return number
-
-
 def _check_env_spaces(env: Any) -> None:
     if env is None or isinstance(env, str):
         return
     check_tabular_spaces(env.observation_space, env.action_space)
+
+
+def global_seed() -> int:
+    """A seed drawn from NumPy's global generator (what SB3's global `set_random_seed` seeds)."""
+    return int(np.random.randint(0, 2**31 - 1))
+
+
+def logger_is_read(logger: Logger) -> bool:
+    """Whether anything sees what is recorded: an output format, or a Logger subclass with its own record or dump.
+
+    SB3's algorithms record whatever the logger; a plain Logger without output formats would only throw the
+    values away at its next dump, so the dumps (about 30 us each, up to one per step with 1024 envs) are skipped.
+    """
+    cls = type(logger)
+    return bool(logger.output_formats) or cls.record is not Logger.record or cls.dump is not Logger.dump
 
 
 class TabularMonteCarlo(BaseAlgorithm):
@@ -121,8 +91,12 @@ class TabularMonteCarlo(BaseAlgorithm):
         device: str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        check_common_hyperparameters(gamma, first_visit, max_episode_steps, episodes_per_update)
-        self.gamma = float(gamma)
+        self.gamma = gamma
+        self.first_visit = first_visit
+        self.learn_from_truncated = learn_from_truncated
+        self.max_episode_steps = max_episode_steps
+        self.episodes_per_update = episodes_per_update
+        self._check_hyperparameters()
         if str(device) not in ("cpu", "auto"):
             warnings.warn(f"tabular tables live on the CPU; device={device!r} is ignored", stacklevel=2)
         if env is None and _init_setup_model:
@@ -132,13 +106,9 @@ class TabularMonteCarlo(BaseAlgorithm):
             )
         starts_reported = False
         if isinstance(env, str):
-            env = make_env(env, exploring_starts=exploring_starts)
+            env = make_env(qualified_id(env), exploring_starts=exploring_starts)
             starts_reported = bool(exploring_starts) and not starts_are_random(env)  # make_env has warned
         _check_env_spaces(env)
-        self.episodes_per_update = None if episodes_per_update is None else int(episodes_per_update)
-        self.first_visit = bool(first_visit)
-        self.learn_from_truncated = bool(learn_from_truncated)
-        self.max_episode_steps = check_max_episode_steps(max_episode_steps)
         super().__init__(
             policy=policy,
             env=env,
@@ -167,24 +137,45 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._starts_checked = starts_reported
 
     # ------------------------------------------------------------------------------------- set-up
+    def _check_hyperparameters(self) -> None:
+        """Check the hyperparameters as they are now and normalise them (subclasses add theirs).
+
+        Called at construction, by `_setup_model` (after `load` has applied `custom_objects` and keyword
+        arguments) and at the start of every `learn`, so that a value changed in between is checked and used.
+        """
+        check_common_hyperparameters(self.gamma, self.first_visit, self.max_episode_steps, self.episodes_per_update)
+        self.gamma = float(self.gamma)
+        self.first_visit = bool(self.first_visit)
+        self.learn_from_truncated = check_flag("learn_from_truncated", self.learn_from_truncated)
+        self.max_episode_steps = check_max_episode_steps(self.max_episode_steps)
+        self.episodes_per_update = None if self.episodes_per_update is None else int(self.episodes_per_update)
+
     def _setup_common(self) -> None:
         """What every subclass's `_setup_model` needs: the state indexer and a random generator."""
+        self._check_hyperparameters()
         self.indexer = StateIndexer(self.observation_space)
         self.n_states = self.indexer.n_states
         self.n_actions = int(self.action_space.n)
         self._action_start = int(self.action_space.start)
-        self._rng = np.random.default_rng(self.seed)
         self._log = None
         self._at_start = None
         self._truncation_key = "TimeLimit.truncated"
         if getattr(self, "_clock", None) is None:
             self._clock = RecencyClock(getattr(self, "recency", 0))
+        self._clock.recency = int(getattr(self, "recency", 0))
         self.set_random_seed(self.seed)
 
     def set_random_seed(self, seed: int | None = None) -> None:
+        """SB3's set_random_seed, which also reseeds this algorithm's generator and its policy's.
+
+        Without a seed the generators are drawn from NumPy's global one, so that SB3's global
+        `stable_baselines3.common.utils.set_random_seed(n)` makes a run reproducible, as it does for DQN.
+        """
         super().set_random_seed(seed)
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
+        self._rng = np.random.default_rng(seed if seed is not None else global_seed())
+        policy = getattr(self, "policy", None)
+        if hasattr(policy, "seed"):
+            policy.seed(seed if seed is not None else global_seed())
 
     def _excluded_save_params(self) -> list[str]:
         return [
@@ -193,16 +184,26 @@ class TabularMonteCarlo(BaseAlgorithm):
             "_at_start",
             "_rng",
             "indexer",
-            "_last_obs",
             "_block_u",
             "_block_a",
             "_start_watch",
         ]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """SB3's set_env; with `force_reset=False` the running episodes go on in the (same) env."""
         _check_env_spaces(env)
         super().set_env(env, force_reset=force_reset)
-        self._log = None
+        if force_reset or self._log is None or self._log.n_envs != self.env.num_envs:
+            self._log = None
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """SB3's save, with the steps of the running episodes, so that `load(..., force_reset=False)` goes on."""
+        keep = self._log is not None and self._last_obs is not None and not self._log.n_pending
+        self._running_episodes = self._log.running() if keep else None
+        try:
+            super().save(path, exclude=exclude, include=include)
+        finally:
+            del self._running_episodes
 
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
@@ -211,7 +212,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             env = cls._env_for_load(path, env)
         try:
             model = super().load(path, env=env, device="cpu", **kwargs)
-        except FileNotFoundError:
+        except (FileNotFoundError, HyperparameterError):
             raise
         except ValueError as error:
             if "spaces do not match" in str(error):
@@ -231,7 +232,20 @@ class TabularMonteCarlo(BaseAlgorithm):
             ) from error
         if not isinstance(model, cls):
             raise ValueError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}")
+        model._resume_running_episodes()
         return model
+
+    def _resume_running_episodes(self) -> None:
+        """After `load(..., force_reset=False)`: the saved running episodes go on in the env as it was left."""
+        running = self.__dict__.pop("_running_episodes", None)
+        if running is None or self._last_obs is None or self.env is None:
+            return
+        if len(running["lengths"]) != self.env.num_envs:
+            self._last_obs = None  # another number of envs: start afresh
+            return
+        self._log = EpisodeLog.restore(running)
+        starts = getattr(self, "_last_episode_starts", None)
+        self._at_start = np.ones(self.env.num_envs, dtype=bool) if starts is None else np.asarray(starts, dtype=bool)
 
     @classmethod
     def _env_for_load(cls, path: Any, env_id: str) -> Any:
@@ -299,6 +313,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             raise ValueError(f"total_timesteps must be a non-negative integer, got {total_timesteps!r}")
         if log_interval is not None and (not isinstance(log_interval, (int, np.integer)) or log_interval < 1):
             raise ValueError(f"log_interval must be a positive integer or None, got {log_interval!r}")
+        self._check_hyperparameters()
         tb_log_name = tb_log_name or type(self).__name__
         env_was_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = self._setup_learn(
@@ -317,6 +332,8 @@ class TabularMonteCarlo(BaseAlgorithm):
             self._run(total_timesteps, callback, log_interval)
         finally:
             self._flush()
+        if not logger_is_read(self.logger):
+            self._record_logs()  # a plain in-memory logger keeps the final figures in name_to_value
         callback.on_training_end()
         return self
 
@@ -325,6 +342,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         n_envs = env.num_envs
         limit = self._episode_cut
         next_log = (self._episode_num // log_interval + 1) * log_interval if log_interval else None
+        logs_are_seen = logger_is_read(self.logger)
         while self.num_timesteps < total_timesteps:
             states = indexer.index_batch(self._last_obs)
             if self._start_watch is not None and self._last_episode_starts.any():
@@ -348,7 +366,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             if not callback.on_step():
                 break
             if next_log is not None and self._episode_num >= next_log:
-                if self.logger.output_formats:
+                if logs_are_seen:
                     self.dump_logs()
                 next_log = (self._episode_num // log_interval + 1) * log_interval
 
@@ -451,6 +469,11 @@ class TabularMonteCarlo(BaseAlgorithm):
 
     def dump_logs(self) -> None:
         """Write the logs: episodes, fps, episode return and length, and the subclass's `train/` figures."""
+        self._record_logs()
+        self.logger.dump(step=self.num_timesteps)
+
+    def _record_logs(self) -> None:
+        """Record (without dumping) what `dump_logs` writes."""
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
@@ -464,4 +487,3 @@ class TabularMonteCarlo(BaseAlgorithm):
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self._record_train_stats()
-        self.logger.dump(step=self.num_timesteps)

@@ -9,6 +9,11 @@ from gymnasium import spaces
 
 SUPPORTED = "Discrete, MultiDiscrete (1-D) or Tuple of Discrete observations and Discrete actions"
 
+MIXING_APIS = (
+    "predict() got a tuple (observation, info) instead of an observation: this looks like mixing Gym API "
+    "(`obs, info = env.reset()`) with the SB3 VecEnv API (`obs = vec_env.reset()`); pass the observation alone"
+)
+
 
 def check_tabular_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
     """Raise a ValueError unless the spaces are tabular: what a Q table can be indexed by."""
@@ -58,8 +63,18 @@ class StateIndexer:
             obs = np.asarray(obs, dtype=np.int64)
         return np.ravel_multi_index(tuple((obs - self.starts).T), tuple(self.sizes))
 
+    def _refuse_foreign(self, obs: Any) -> None:
+        """A ValueError for inputs that are no observation of any tabular space (what SB3's predict refuses too)."""
+        if isinstance(obs, tuple) and len(obs) == 2 and isinstance(obs[1], dict):
+            raise ValueError(MIXING_APIS)
+        if isinstance(obs, dict):
+            raise ValueError(f"predict() got a dict, but the observation space is {self.space}: {SUPPORTED}")
+        if isinstance(obs, (str, bytes)) or obs is None:
+            raise ValueError(f"predict() got {obs!r}, which is no observation of {self.space}")
+
     def index(self, obs: Any) -> tuple[np.ndarray, bool]:
         """State indices of one observation or a batch, checked; also whether the input was a batch."""
+        self._refuse_foreign(obs)
         if self.kind == "discrete":
             arr = np.asarray(obs)
             vectorized = arr.ndim >= 1
@@ -83,6 +98,10 @@ class StateIndexer:
                 vectorized, parts = False, obs.reshape(1, -1)
             else:
                 raise ValueError(f"observation {obs!r} does not fit {self.space}")
+        if parts.dtype.kind not in "iubf":
+            raise ValueError(
+                f"observation {obs!r} is not made of numbers (dtype {parts.dtype}); the space is {self.space}"
+            )
         if parts.dtype.kind not in "iub":
             if not np.all(np.isfinite(parts)) or not np.all(parts == np.round(parts)):
                 raise ValueError(f"observation {obs!r} is not made of integers; the space is {self.space}")

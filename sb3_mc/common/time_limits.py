@@ -23,18 +23,6 @@ AUTO_MIN_STEPS = 100
 AUTO_MAX_STEPS = 10_000
 
 
-def check_max_episode_steps(value: Any) -> int | str | None:
-    """A positive integer, None (never cut) or "auto"; ValueError otherwise."""
-    if value is None or (isinstance(value, str) and value == "auto"):
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(
-            f"max_episode_steps must be a positive integer, None (never cut an episode) or 'auto' (cut only envs "
-            f"without a time limit of their own, after {AUTO_STEPS_PER_STATE} steps per state), got {value!r}"
-        )
-    return int(value)
-
-
 def env_time_limit(env: Any) -> int | None:
     """The time limit of a VecEnv's episodes, or None when it has none (or does not say).
 
@@ -61,7 +49,7 @@ def with_time_limit(env: gym.Env) -> gym.Env:
     """`env` with a TimeLimit of `auto_steps` if it has none: an evaluation of a looping policy must end too."""
     wrapped = env
     while isinstance(wrapped, gym.Wrapper):
-        if isinstance(wrapped, TimeLimit):
+        if getattr(wrapped, "_max_episode_steps", None) is not None:  # a TimeLimit (RL Zoo replaces the class)
             return env
         wrapped = wrapped.env
     if env.spec is not None and env.spec.max_episode_steps is not None:

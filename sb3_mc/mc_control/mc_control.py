@@ -12,23 +12,10 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.greedy import greedy_update, random_actions
+from sb3_mc.common.hyperparameters import check_averaging, check_epsilon, check_flag, check_non_negative
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
-from sb3_mc.common.tabular_algorithm import (
-    TabularMonteCarlo,
-    check_averaging,
-    check_flag,
-    check_non_negative,
-    check_unit_interval,
-)
+from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, global_seed
 from sb3_mc.mc_control.policies import TabularPolicy
-
-
-def _check_epsilon(epsilon: float | Callable[[float], float]) -> float | Callable[[float], float]:
-    if callable(epsilon):
-        for progress in (1.0, 0.5, 0.0):
-            check_unit_interval(f"epsilon schedule at progress_remaining={progress}", epsilon(progress), low_open=False)
-        return epsilon
-    return check_unit_interval("epsilon", epsilon, low_open=False)
 
 
 class MonteCarloControl(TabularMonteCarlo):
@@ -109,11 +96,10 @@ class MonteCarloControl(TabularMonteCarlo):
         device: str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        self.alpha, self.recency = check_averaging(alpha, recency)
-        self.epsilon = _check_epsilon(epsilon)
-        self.switch_margin = check_non_negative("switch_margin", switch_margin)
-        self.exploring_starts = check_flag("exploring_starts", exploring_starts)
-        self.exploration_rate = self.epsilon(1.0) if callable(self.epsilon) else self.epsilon
+        self.alpha, self.recency = alpha, recency
+        self.epsilon = epsilon
+        self.switch_margin = switch_margin
+        self.exploring_starts = exploring_starts
         super().__init__(
             policy=policy,
             env=env,
@@ -122,7 +108,7 @@ class MonteCarloControl(TabularMonteCarlo):
             learn_from_truncated=learn_from_truncated,
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
-            exploring_starts=self.exploring_starts,
+            exploring_starts=exploring_starts,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -134,11 +120,24 @@ class MonteCarloControl(TabularMonteCarlo):
         if _init_setup_model:
             self._setup_model()
 
+    def _check_hyperparameters(self) -> None:
+        super()._check_hyperparameters()
+        self.alpha, self.recency = check_averaging(self.alpha, self.recency)
+        if getattr(self, "_clock", None) is not None:
+            self._clock.recency = self.recency
+        self.epsilon = check_epsilon(self.epsilon)
+        self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
+        self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
+        progress = getattr(self, "_current_progress_remaining", 1.0)
+        self.exploration_rate = float(self.epsilon(progress) if callable(self.epsilon) else self.epsilon)
+        if isinstance(getattr(self, "policy", None), TabularPolicy):
+            self.policy.epsilon = self.exploration_rate
+
     def _setup_model(self) -> None:
         self._setup_common()
         self.policy = self.policy_class(self.observation_space, self.action_space, **self.policy_kwargs)
         self.policy = self.policy.to(self.device)
-        self.policy.seed(self.seed)
+        self.policy.seed(self.seed if self.seed is not None else global_seed())
         self.policy.epsilon = float(self.exploration_rate)
         self.policy.greedy[:] = random_actions(self._rng, self.n_states, self.n_actions)
         self._bind_tables()

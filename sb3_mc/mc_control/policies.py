@@ -53,7 +53,7 @@ class TabularPolicy(BasePolicy):
         self.register_buffer("weight_table", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
         self.register_buffer("visit_counts", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
         self.register_buffer("greedy_actions", th.zeros(self.n_states, dtype=th.int64))
-        self._rng = np.random.default_rng()
+        self._rng = np.random.default_rng(int(np.random.randint(0, 2**31 - 1)))  # NumPy's global seed reaches it
         self._unvisited_warned = False
 
     # ------------------------------------------------------------------------------- numpy views
@@ -100,14 +100,14 @@ class TabularPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """SB3's predict, in numpy: shape `()` for one observation, `(n,)` for a batch, and no recurrent state."""
+        """SB3's predict, in numpy: shape `()` for one observation, `(n,)` for a batch; `state` comes back as given."""
         states, vectorized = self.indexer.index(observation)
         if not self._unvisited_warned:
             self._warn_if_unvisited(states)
         actions = self.act(states, deterministic) + self.action_start
         if not vectorized:
-            return actions.reshape(()), None
-        return actions, None
+            return actions.reshape(()), state
+        return actions, state
 
     def _warn_if_unvisited(self, states: np.ndarray) -> None:
         """Say once that an action was asked for a state no return has reached (its greedy action is a guess)."""

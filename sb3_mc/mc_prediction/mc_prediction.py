@@ -11,12 +11,9 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.common.hyperparameters import check_averaging, check_flag
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
-from sb3_mc.common.tabular_algorithm import (
-    TabularMonteCarlo,
-    check_averaging,
-    check_flag,
-)
+from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.mc_prediction.policies import ValueTablePolicy
 
 TargetPolicy = np.ndarray | Callable[[Any], Any] | Any
@@ -86,9 +83,9 @@ class MonteCarloPrediction(TabularMonteCarlo):
                 f"with predict(), got {type(policy).__name__}"
             )
         self.target_policy = None if loading else policy
-        self.alpha, self.recency = check_averaging(alpha, recency)
-        self.exploring_starts = check_flag("exploring_starts", exploring_starts)
-        self.deterministic = bool(deterministic)
+        self.alpha, self.recency = alpha, recency
+        self.exploring_starts = exploring_starts
+        self.deterministic = deterministic
         super().__init__(
             policy=ValueTablePolicy,
             env=env,
@@ -97,7 +94,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
             learn_from_truncated=learn_from_truncated,
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
-            exploring_starts=self.exploring_starts,
+            exploring_starts=exploring_starts,
             policy_kwargs=None,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -109,6 +106,14 @@ class MonteCarloPrediction(TabularMonteCarlo):
         self._table: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
+
+    def _check_hyperparameters(self) -> None:
+        super()._check_hyperparameters()
+        self.alpha, self.recency = check_averaging(self.alpha, self.recency)
+        if getattr(self, "_clock", None) is not None:
+            self._clock.recency = self.recency
+        self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
+        self.deterministic = check_flag("deterministic", self.deterministic)
 
     def _check_target(self, target: TargetPolicy) -> np.ndarray | None:
         """An action array is checked against the spaces (ValueError); callables and models are used as they are."""
@@ -191,9 +196,9 @@ class MonteCarloPrediction(TabularMonteCarlo):
         obs = observation if vectorized else [observation]
         if hasattr(self.target_policy, "predict") and self._table is None:
             actions, _ = self.target_policy.predict(observation, deterministic=self.deterministic)
-            return np.asarray(actions), None
+            return np.asarray(actions), state
         actions = self._actions_for(obs, states)
-        return (actions, None) if vectorized else (actions.reshape(()), None)
+        return (actions, state) if vectorized else (actions.reshape(()), state)
 
     # ---------------------------------------------------------------------------------- learning
     def _on_learn_start(self) -> None:

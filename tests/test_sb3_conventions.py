@@ -1,0 +1,240 @@
+"""What SB3's own test suite expects of an algorithm, checked on MonteCarloControl (written here, after SB3's tests).
+
+Each test names the behaviour an SB3 user relies on: loggers without output formats, hyperparameters changed
+between `learn` calls or at `load`, `predict` refusing what is no observation, `load(..., force_reset=False)`,
+seeding (the model's `set_random_seed` and SB3's global one), and `predict` handing the state back.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.utils import set_random_seed
+from world_facts import CORRIDOR
+
+from envs import GridWorldVecEnv
+from sb3_mc import MonteCarloControl, MonteCarloPrediction
+from sb3_mc.common.hyperparameters import HyperparameterError
+
+
+class KeepingLogger(Logger):
+    """A logger with no output formats that keeps what was recorded (as SB3's tests' InMemoryLogger)."""
+
+    def __init__(self) -> None:
+        super().__init__(folder=None, output_formats=[])
+        self.dumps = 0
+
+    def dump(self, step: int = 0) -> None:
+        self.dumps += 1
+
+
+class SucceedingEnv(gym.Env):
+    """One-step episodes that report `is_success` (True every other episode), as goal envs do."""
+
+    observation_space = gym.spaces.Discrete(2)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self) -> None:
+        self.episodes = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        self.episodes += 1
+        return 1, 1.0, True, False, {"is_success": self.episodes % 2 == 0}
+
+
+class ActionsVsGreedy(BaseCallback):
+    """Counts the actions taken and how many of them were not the greedy one."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.taken = self.off_greedy = 0
+
+    def _on_step(self) -> bool:
+        states = np.asarray(self.locals["states"])
+        actions = np.asarray(self.locals["actions"])
+        starts = np.asarray(self.locals["self"]._at_start)  # exploring starts are random anyway
+        keep = ~starts if starts.shape == actions.shape else np.ones_like(actions, dtype=bool)
+        self.taken += int(keep.sum())
+        self.off_greedy += int((actions[keep] != self.model.greedy_policy[states[keep]]).sum())
+        return True
+
+
+# ------------------------------------------------------------------------------------------- logging
+def test_a_logger_without_output_formats_still_records():
+    logger = KeepingLogger()
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.set_logger(logger)
+    model.learn(5_000, log_interval=1)
+    assert logger.dumps > 10
+    assert 0 < logger.name_to_value["time/fps"]
+    assert logger.name_to_value["time/episodes"] == model._episode_num
+    assert "rollout/ep_rew_mean" in logger.name_to_value and "train/states_visited" in logger.name_to_value
+
+
+def test_a_plain_logger_keeps_the_final_figures():
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(4, exploring_starts=True), seed=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    model.learn(3_000)
+    assert model.logger.name_to_value["time/total_timesteps"] == model.num_timesteps
+
+
+def test_success_rate_is_recorded():
+    logger = KeepingLogger()
+    model = MonteCarloControl("TabularPolicy", SucceedingEnv(), exploring_starts=False, seed=0)
+    model.set_logger(logger)
+    model.learn(200, log_interval=1)
+    assert logger.name_to_value["rollout/success_rate"] == pytest.approx(0.5)
+
+
+# --------------------------------------------------------------------- hyperparameters changed later
+def off_greedy_share(model: MonteCarloControl, steps: int = 4_000) -> float:
+    watch = ActionsVsGreedy()
+    model.learn(steps, callback=watch, reset_num_timesteps=False)
+    return watch.off_greedy / watch.taken
+
+
+def test_epsilon_set_between_learn_calls_takes_effect():
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0), exploring_starts=False, seed=0)
+    assert off_greedy_share(model) == 0.0
+    model.epsilon = 0.4
+    share = off_greedy_share(model)
+    assert model.exploration_rate == 0.4 and model.policy.epsilon == 0.4
+    assert share == pytest.approx(0.4 * 3 / 4, abs=0.03)  # a random action is the greedy one a quarter of the time
+
+
+@pytest.mark.parametrize("how", ["custom_objects", "keyword"])
+def test_epsilon_given_at_load_takes_effect(tmp_path, how):
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0), exploring_starts=False, seed=0)
+    model.learn(1_000)
+    model.save(tmp_path / "mc")
+    extra = {"custom_objects": {"epsilon": 0.3}} if how == "custom_objects" else {"epsilon": 0.3}
+    loaded = MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(8, seed=1), **extra)
+    assert loaded.epsilon == 0.3 and loaded.exploration_rate == 0.3 and loaded.policy.epsilon == 0.3
+    assert off_greedy_share(loaded) == pytest.approx(0.3 * 3 / 4, abs=0.03)
+
+
+def test_a_bad_value_set_later_is_refused_before_anything_changes(tmp_path):
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
+    model.learn(100)
+    before = (model.num_timesteps, model.q_table.copy())
+    model.epsilon = "0.3"
+    with pytest.raises(HyperparameterError, match="epsilon"):
+        model.learn(100)
+    model.epsilon = 0.0
+    model.gamma = 1.5
+    with pytest.raises(ValueError, match="gamma"):
+        model.learn(100)
+    assert model.num_timesteps == before[0] and np.array_equal(model.q_table, before[1])
+    model.gamma = 1.0
+    model.save(tmp_path / "mc")
+    with pytest.raises(ValueError, match="epsilon must be in"):
+        MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(2), epsilon=2.0)
+
+
+def test_recency_set_later_takes_effect():
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
+    model.recency = 0
+    model.learn(10)
+    assert model._clock.recency == 0
+
+
+# -------------------------------------------------------------------------------------------- predict
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ("reset", "mixing Gym API"),
+        ({"obs": 1}, "got a dict"),
+        ("x", "no observation"),
+        (None, "no observation"),
+        ([object()], "not made of numbers|does not fit"),
+    ],
+)
+@pytest.mark.parametrize("env_id", ["GridWorld4x3-v0", "Blackjack-v1"])
+def test_predict_refuses_what_is_no_observation(env_id, bad, message):
+    model = MonteCarloControl("TabularPolicy", env_id, seed=0)
+    if bad == "reset":
+        bad = gym.make(env_id).reset(seed=0)  # (obs, info): the Gymnasium API, not the VecEnv one
+    for predict in (model.predict, model.policy.predict):
+        with pytest.raises(ValueError, match=message):
+            predict(bad)
+    prediction = MonteCarloPrediction(np.zeros(model.n_states, dtype=np.int64), env_id, seed=0)
+    with pytest.raises(ValueError, match=message):
+        prediction.predict(bad)
+
+
+def test_predict_hands_the_state_back():
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
+    state = (np.zeros(3),)
+    assert model.predict(8, state=state)[1] is state
+    assert model.policy.predict(np.array([8, 9]), state=state)[1] is state
+    assert model.predict(8)[1] is None
+
+
+# ----------------------------------------------------------------------------------- save and load
+def corridor_vec_env() -> GridWorldVecEnv:
+    return GridWorldVecEnv(1, max_episode_steps=20, **CORRIDOR)
+
+
+def test_load_without_reset_goes_on_with_the_running_episode(tmp_path):
+    # The corridor's greedy "UP" loops until the 20-step limit: after 7 + 7 steps the episode is still running.
+    def start(model: MonteCarloControl) -> MonteCarloControl:
+        model.greedy_policy[:] = 0
+        return model
+
+    env = corridor_vec_env()
+    model = start(MonteCarloControl("TabularPolicy", env, exploring_starts=False, first_visit=False, seed=0))
+    model.learn(7)
+    model.save(tmp_path / "mc")
+    loaded = MonteCarloControl.load(tmp_path / "mc", env=env, force_reset=False)
+    assert loaded._last_obs is not None
+    loaded.learn(13, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 20
+    # one 20-step episode, not a 13-step piece: 20 visits of (0, UP), every-visit mean -0.25 * 21 / 2
+    assert loaded.visit_counts[0, 0] == 20 and loaded.q_table[0, 0] == pytest.approx(-2.625)
+    reset = MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=True)
+    assert reset._last_obs is None
+
+
+def test_set_env_without_reset_keeps_the_running_episodes():
+    env = corridor_vec_env()
+    model = MonteCarloControl("TabularPolicy", env, exploring_starts=False, first_visit=False, seed=0)
+    model.greedy_policy[:] = 0
+    model.learn(7)
+    model.set_env(env, force_reset=False)
+    model.learn(13, reset_num_timesteps=False)
+    assert model.visit_counts[0, 0] == 20
+
+
+# ------------------------------------------------------------------------------------------- seeding
+def stochastic_actions(model: MonteCarloControl) -> list[int]:
+    return [int(model.predict(8, deterministic=False)[0]) for _ in range(200)]
+
+
+def test_set_random_seed_reseeds_the_policy_too():
+    first = MonteCarloControl("TabularPolicy", GridWorldVecEnv(1), epsilon=0.5, seed=0)
+    second = MonteCarloControl("TabularPolicy", GridWorldVecEnv(1), epsilon=0.5, seed=1)
+    second.greedy_policy[:] = first.greedy_policy
+    first.set_random_seed(7)
+    second.set_random_seed(7)
+    actions = stochastic_actions(first)
+    assert actions == stochastic_actions(second)
+    assert len(set(actions)) == 4
+
+
+def test_sb3_global_seed_makes_an_unseeded_run_reproducible():
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        set_random_seed(3)
+        model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0, exploring_starts=True), epsilon=0.1)
+        model.learn(2_000)
+        return model.q_table.copy(), model.greedy_policy.copy()
+
+    first, again = run(), run()
+    np.testing.assert_array_equal(first[0], again[0])
+    np.testing.assert_array_equal(first[1], again[1])
