@@ -3,6 +3,8 @@
 1. 4x3 world, GridWorldVecEnv(n_envs=64, exploring_starts=True), gamma = 0.999, defaults otherwise, 10 seeds:
    a callback watches the greedy policy after every step, as a user would, records when it first equals the
    dynamic-programming optimum, and lets training go on to twice that many episodes to see that it stays.
+   Then optimal *for good*: runs of 200,000 episodes, and the last episode after which a check found the greedy
+   policy not optimal (the median and maximum over 10 seeds; bench_sample_floor.py says why they cannot be small).
 2. The textbook per-episode MC ES (bench/textbook_mc_es.py) in the same process: episodes/s, and with
    --textbook-to-optimum the episodes and seconds it needs to reach the optimum.
 3. Throughput of learn on GridWorldVecEnv(n_envs=1024).
@@ -93,6 +95,53 @@ def goal_runs(seeds: int, n_envs: int, budget: int, **model_kwargs) -> None:
         )
 
 
+class ForGoodWatch(BaseCallback):
+    """Checks the greedy policy after every step for `episodes` episodes: the first hit and the last miss."""
+
+    def __init__(self, optimal: np.ndarray, free: np.ndarray, episodes: int, late: int = 20_000):
+        super().__init__()
+        self.optimal, self.free, self.episodes, self.late = optimal[free], free, episodes, late
+        self.first: int | None = None
+        self.last_miss = 0
+        self.late_misses: set[int] = set()
+
+    def _on_step(self) -> bool:
+        greedy = self.model.greedy_policy[self.free]
+        episodes = self.model._episode_num
+        if np.array_equal(greedy, self.optimal):
+            if self.first is None:
+                self.first = episodes
+        else:
+            self.last_miss = episodes
+            if episodes > self.late:
+                self.late_misses.update(np.flatnonzero(greedy != self.optimal).tolist())
+        return episodes < self.episodes
+
+
+def for_good_runs(seeds: int, n_envs: int, episodes: int) -> None:
+    env = envs.GridWorldEnv()
+    solution = value_iteration(env, gamma=GAMMA)
+    free = env.layout.start_states
+    firsts, last_misses, cells = [], [], set()
+    for seed in range(seeds):
+        vec = envs.GridWorldVecEnv(n_envs, seed=seed, exploring_starts=True)
+        model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed)
+        watch = ForGoodWatch(solution.policy, free, episodes)
+        model.learn(10**10, callback=watch)
+        firsts.append(watch.first)
+        last_misses.append(watch.last_miss)
+        cells.update(env.layout.cell(int(free[i])) for i in watch.late_misses)
+    reached = [f for f in firsts if f is not None]
+    print(f"\n[1b] the same, runs of {episodes:,} episodes: optimal for good after (episodes)")
+    print(f" first hit: {firsts}")
+    print(f" last non-optimal check: {last_misses}")
+    print(
+        f" first hit in {len(reached)}/{seeds}, median {statistics.median(reached) if reached else None}; optimal for "
+        f"good after a median of {statistics.median(last_misses):,.0f}, at most {max(last_misses):,}; cells still "
+        f"flickering after 20,000 episodes: {sorted(cells)}"
+    )
+
+
 def textbook(episodes: int, to_optimum: bool, mc_episodes_per_second: float | None) -> None:
     env = gym.make("GridWorld4x3-v0", exploring_starts=True)
     solution = value_iteration(env, gamma=GAMMA)
@@ -173,12 +222,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer seeds and steps")
     parser.add_argument("--textbook-to-optimum", action="store_true", help="run the textbook baseline to the optimum")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["goal", "textbook", "throughput", "dummy"])
+    parts = ["goal", "for-good", "textbook", "throughput", "dummy"]
+    parser.add_argument("--skip", nargs="*", default=[], choices=parts)
     args = parser.parse_args()
     warnings.simplefilter("ignore", UserWarning)
     seeds = 3 if args.quick else 10
     if "goal" not in args.skip:
         goal_runs(seeds, 64, budget=3_000_000)
+    if "for-good" not in args.skip:
+        for_good_runs(seeds, 64, 20_000 if args.quick else 200_000)
     rate = None
     if "throughput" not in args.skip:
         rate = throughput(1024, 1_000_000 if args.quick else 4_000_000, 3)

@@ -82,7 +82,7 @@ def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks:
     return {
         "n": n,
         "free": int(np.count_nonzero(env.layout.kind == FREE)),
-        "recency": model.recency,
+        "recency": model.recency_in_use,
         "n_envs": n_envs,
         "rows": watch.rows,
         "optimum": optimum,
@@ -105,22 +105,27 @@ def report(result: dict) -> None:
 
 
 def save_png(results: list[dict], path: Path) -> None:
+    """Share of cells optimal and start-value gap, against seconds (top) and env steps (bottom)."""
     from matplotlib.figure import Figure
 
     from sb3_mc.common.atomic import atomic_path
 
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    share_axis, gap_axis = fig.subplots(1, 2)
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2)
     for result in results:
         name = "4x3" if result["n"] == 0 else f"{result['n']}x{result['n']}"
         label = f"{name}, recency {result['recency']}"
+        steps = [row[0] for row in result["rows"]]
         seconds = [row[1] for row in result["rows"]]
-        share_axis.plot(seconds, [row[2] for row in result["rows"]], label=label)
+        shares = [row[2] for row in result["rows"]]
         gaps = [max(result["optimum"] - row[3], 1e-6) / abs(result["optimum"]) for row in result["rows"]]
-        gap_axis.plot(seconds, gaps, label=label)
-    share_axis.set(xlabel="seconds of learn", ylabel="share of cells optimal (within 1e-3)", ylim=(0, 1.02))
-    gap_axis.set(xlabel="seconds of learn", ylabel="start-value gap / |optimum|", yscale="log")
-    share_axis.legend(fontsize=8)
+        for axis_row, x in ((axes[0], seconds), (axes[1], steps)):
+            axis_row[0].plot(x, shares, marker=".", label=label)
+            axis_row[1].plot(x, gaps, marker=".", label=label)
+    for axis_row, xlabel, xscale in ((axes[0], "seconds of learn", "linear"), (axes[1], "env steps", "log")):
+        axis_row[0].set(xlabel=xlabel, xscale=xscale, ylabel="share of cells optimal (within 1e-3)", ylim=(0, 1.02))
+        axis_row[1].set(xlabel=xlabel, xscale=xscale, ylabel="start-value gap / |optimum|", yscale="log")
+    axes[0][0].legend(fontsize=8)
     with atomic_path(path) as temporary:
         fig.savefig(temporary, format="png", dpi=110)
     print(f"\nwrote {path}")

@@ -552,7 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=seed, default=None, help=f"0 to {2**32 - 1}")
     train.add_argument("--gamma", type=number, default=1.0)
     train.add_argument("--alpha", type=number, default=None, help="constant step size (default: sample averages)")
-    train.add_argument("--recency", type=integer, default=None, help="recency weight of the averages (mc: 3)")
+    train.add_argument(
+        "--recency", type=integer, default=None, help="recency weight of the averages, 0-20 (mc: from the env's size)"
+    )
     train.add_argument(
         "--epsilon", type=number, default=None, help="epsilon-soft exploration (mc: default 0; mc-off-policy: 0.1)"
     )

@@ -41,6 +41,7 @@ from envs.blackjack_vec_env import BlackjackVecEnv
 from sb3_mc import ExploringStarts, MonteCarloControl, TabularPolicy, dp
 from sb3_mc import blackjack_model as bm
 from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.mc_control.mc_control import auto_recency
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]
@@ -792,8 +793,8 @@ TIMES = (1, 2, 3, 4)
     "kwargs, expected",
     [
         ({"recency": 0}, 3.0),  # the plain mean of 1, 2, 3, 6
-        # returns at episodes t = 1, 2, 3, 4 weigh tau**2, tau = t / (1 + t / H), H = 200 x 48 pairs: about 1, 4, 9, 16
-        ({"recency": 2}, float(np.average([1, 2, 3, 6], weights=[max(t / (1 + t / 9600), 1) ** 2 for t in TIMES]))),
+        # returns at episodes t = 1, 2, 3, 4 weigh tau**2, tau = t / (1 + t / H), H = 600 x 48 pairs / 2: ~1, 4, 9, 16
+        ({"recency": 2}, float(np.average([1, 2, 3, 6], weights=[max(t / (1 + t / 14400), 1) ** 2 for t in TIMES]))),
         ({"alpha": 0.5}, 0.5 * 6 + 0.25 * 3 + 0.125 * 2 + 0.0625 * 1),
     ],
 )
@@ -807,18 +808,45 @@ def test_averaging_modes_by_hand(kwargs, expected):
 
 
 def test_recency_weights_level_off_after_the_horizon():
-    # Far past H = 200 episodes x 48 pairs, returns weigh (almost) alike: the estimate becomes a plain mean.
-    model = make_model(GridWorldVecEnv(1))
-    assert model.recency == 3
+    # Far past H = 600 episodes x 48 pairs / 10, returns weigh (almost) alike: the estimate becomes a plain mean.
+    model = make_model(GridWorldVecEnv(1), recency=10)
+    assert model.recency_in_use == 10
     for episode, g in zip((10**9, 2 * 10**9, 3 * 10**9), (1.0, 2.0, 6.0), strict=True):
         model._episodes_seen = episode
         model._train(one_step_batch(8, RIGHT, g))
     assert model.q_table[8, RIGHT] == pytest.approx(3.0, rel=1e-4)
-    early = make_model(GridWorldVecEnv(1))
+    early = make_model(GridWorldVecEnv(1), recency=10)
     for episode, g in zip((1, 2, 3), (1.0, 2.0, 6.0), strict=True):
         early._episodes_seen = episode
         early._train(one_step_batch(8, RIGHT, g))
-    assert early.q_table[8, RIGHT] == pytest.approx((1 + 2 * 8 + 6 * 27) / 36, rel=1e-2)  # t**3 before it
+    assert early.q_table[8, RIGHT] == pytest.approx((1 + 2 * 2**10 + 6 * 3**10) / (1 + 2**10 + 3**10), rel=1e-2)
+
+
+@pytest.mark.parametrize("pairs, expected", [(1, 3), (48, 3), (400, 5), (1408, 6), (3600, 7), (40_000, 9), (10**7, 10)])
+def test_auto_recency_grows_with_the_state_action_pairs(pairs, expected):
+    assert auto_recency(pairs) == expected
+
+
+def test_recency_auto_is_the_default_and_resolved_from_the_env(tmp_path):
+    small = make_model(GridWorldVecEnv(1))
+    assert small.recency == "auto" and small.recency_in_use == 3 and small._clock.recency == 3
+    layout = {"rows": 100, "cols": 100, "terminals": {(0, 99): 1.0}, "start": (99, 0)}
+    big = make_model(GridWorldVecEnv(1, **layout))
+    assert big.recency_in_use == 9 and big._clock.recency == 9
+    assert big._clock_time() == pytest.approx(1.0 / (1.0 + 1.0 / (600 * 40_000 / 9)))
+    big.learn(2000)
+    big.save(tmp_path / "big.zip")
+    loaded = MonteCarloControl.load(tmp_path / "big.zip", env=GridWorldVecEnv(1, **layout))
+    assert loaded.recency == "auto" and loaded.recency_in_use == 9 and loaded._clock.recency == 9
+    loaded.recency = 4  # set later, as RL Zoo's -params does: the next learn weighs with it
+    loaded.learn(10, reset_num_timesteps=False)
+    assert loaded._clock.recency == 4
+
+
+@pytest.mark.parametrize("recency", ["fast", "AUTO", 2.5])
+def test_recency_must_be_an_integer_or_auto(recency):
+    with pytest.raises(ValueError, match=r"recency must be an integer from 0 .* to 20 or 'auto'"):
+        make_model(GridWorldVecEnv(1), recency=recency)
 
 
 def test_switch_margin():

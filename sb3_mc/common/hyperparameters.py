@@ -142,11 +142,18 @@ def check_common_hyperparameters(
     check_integer("episodes_per_update", episodes_per_update, none_ok=True)
 
 
-def check_averaging(alpha: Any, recency: Any) -> tuple[float | None, int]:
-    """alpha: None or a constant step size in (0, 1]; recency: an integer 0..20. Returned normalised."""
+def check_averaging(alpha: Any, recency: Any, auto_ok: bool = False) -> tuple[float | None, int | str]:
+    """alpha: None or a constant step size in (0, 1]; recency: an integer 0..20 (or "auto" where `auto_ok`).
+
+    Returned normalised."""
     alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
+    if auto_ok and isinstance(recency, str) and recency == "auto":
+        return alpha, recency
     if isinstance(recency, (bool, np.bool_)) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
-        raise HyperparameterError(f"recency must be an integer from 0 (plain sample averages) to 20, got {recency!r}")
+        also = " or 'auto' (from the number of state-action pairs)" if auto_ok else ""
+        raise HyperparameterError(
+            f"recency must be an integer from 0 (plain sample averages) to 20{also}, got {recency!r}"
+        )
     return alpha, int(recency)
 
 

@@ -276,9 +276,13 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._at_start = None
         self._truncation_key = "TimeLimit.truncated"
         if getattr(self, "_clock", None) is None:
-            self._clock = RecencyClock(getattr(self, "recency", 0))
-        self._clock.recency = int(getattr(self, "recency", 0))
+            self._clock = RecencyClock(self._clock_recency())
+        self._clock.recency = self._clock_recency()
         self.set_random_seed(self.seed)
+
+    def _clock_recency(self) -> int:
+        """The exponent of the recency weights (the algorithm's `recency`, 0 if it has none)."""
+        return int(getattr(self, "recency", 0))
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """SB3's set_random_seed, which also reseeds this algorithm's generator and its policy's.

@@ -18,9 +18,18 @@ from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, global_seed, policy_stream
 from sb3_mc.mc_control.policies import TabularPolicy
 
-#: Episodes per state-action pair after which the recency weights level off (see `_clock_time`); measured by
-#: bench/bench_mc_control.py and bench/bench_scale.py.
-RECENCY_HORIZON_PER_PAIR = 200
+#: Episodes per state-action pair, divided by the recency, after which the recency weights level off (see
+#: `_clock_time`); measured by bench/bench_mc_control.py and bench/bench_scale.py.
+RECENCY_LEVEL_OFF_PER_PAIR = 600
+
+
+def auto_recency(n_pairs: int) -> int:
+    """recency="auto": 2 log10(state-action pairs), rounded, within 3..10 (see `MonteCarloControl`'s `recency`).
+
+    3 for the 4x3 world (48 pairs), 5 for a 10x10 grid or FrozenLake 8x8, 6 for Blackjack, 7 for Taxi or a 30x30
+    grid, 9 for a 100x100 grid: measured by bench/bench_scale.py and bench/bench_mc_control.py.
+    """
+    return int(min(10, max(3, round(2.0 * np.log10(max(n_pairs, 1))))))
 
 
 class MonteCarloControl(QTableViews, TabularMonteCarlo):
@@ -48,12 +57,16 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         (False: every visit)
     :param alpha: None for (recency-weighted) sample averages, or a constant step size in (0, 1]
     :param recency: with alpha=None, a return weighs tau**recency, tau = the episodes the algorithm has seen when it
-        arrives, levelling off after 200 episodes per state-action pair; 0 is the plain sample average (step size
-        1/n). The default 3 lets the returns of the early, bad policies of generalised policy iteration fade fast
-        (by time, so also for actions that are no longer greedy and get few new returns): estimates of a growing
-        world are otherwise biased low by them and the policy stalls (a 30x30 grid: 61% of cells optimal after 16M
-        steps with recency 1, 90% with 3). Once the clock levels off, new returns weigh alike and the noise keeps
-        falling, so a settled policy stays put
+        arrives, levelling off after 600 / recency episodes per state-action pair (see `_clock_time`); 0 is the plain
+        sample average (step size 1/n), an integer up to 20 or "auto" (default): 2 log10(state-action pairs),
+        within 3..10 (`recency_in_use`). Early on the weights keep about the last 1/recency of the run: in
+        generalised policy iteration the policy after a state keeps improving, so old returns underestimate every
+        action, most of all one that is no longer greedy, which gets new returns only from exploring starts (one a
+        pair per S x A episodes). The larger the world, the longer the policy keeps changing: on a 100x100 grid
+        recency 3 left such actions underestimated by 3.0 and 59% of the cells optimal after 240M steps, 10 by 0.14
+        and 87%; in the 4x3 world 10 forgot too fast (steps to the optimal policy with 16 envs: 119k, against 55k
+        with 3). Once the clock levels off, new returns weigh alike and the noise keeps falling, so a settled
+        policy stays put
     :param epsilon: probability of a uniformly random action at every step (on-policy epsilon-soft control),
         a float in [0, 1] or an SB3 schedule (callable of progress_remaining); 0 means greedy behaviour
     :param switch_margin: the greedy action of a state changes only when another action's value exceeds it by
@@ -92,7 +105,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         exploring_starts: bool = True,
         first_visit: bool = True,
         alpha: float | None = None,
-        recency: int = 3,
+        recency: int | str = "auto",
         epsilon: float | Callable[[float], float] = 0.0,
         switch_margin: float = 0.0,
         learn_from_truncated: bool = True,
@@ -134,9 +147,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
 
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
-        self.alpha, self.recency = check_averaging(self.alpha, self.recency)
+        self.alpha, self.recency = check_averaging(self.alpha, self.recency, auto_ok=True)
         if getattr(self, "_clock", None) is not None:
-            self._clock.recency = self.recency
+            self._clock.recency = self._clock_recency()
         self.epsilon = check_epsilon(self.epsilon)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
@@ -144,6 +157,16 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.exploration_rate = float(self.epsilon(progress) if callable(self.epsilon) else self.epsilon)
         if isinstance(getattr(self, "policy", None), TabularPolicy):
             self.policy.epsilon = self.exploration_rate
+
+    @property
+    def recency_in_use(self) -> int:
+        """The recency exponent the weights use: `recency`, or what "auto" makes of this env's state-action pairs."""
+        if self.recency == "auto":
+            return auto_recency(self.n_states * self.n_actions)
+        return int(self.recency)
+
+    def _clock_recency(self) -> int:
+        return self.recency_in_use
 
     def _setup_model(self) -> None:
         self._setup_common()
@@ -193,12 +216,14 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
 
     def _clock_time(self) -> float:
         """The time of the recency weights: the episodes seen, t, slowed to t / (1 + t / H) so that it levels off
-        at the horizon H = RECENCY_HORIZON_PER_PAIR x (state-action pairs). Before H the returns of early policies
-        fade as t**recency; well after it every new return weighs the same, as in a plain sample average, so the
-        estimates' noise keeps falling as 1/n and a policy that has settled stops flickering between near-equal
-        actions."""
+        at H = RECENCY_LEVEL_OFF_PER_PAIR x (state-action pairs) / recency. Early on the weights tau**recency keep
+        about the last t / recency episodes; that window grows as t * (1 + t / H) / recency and spans the whole run
+        from t = (recency - 1) * H, 300 to 600 episodes per pair whatever the recency: from then on every new return
+        weighs about the same, as in a plain sample average, so the estimates' noise keeps falling as 1/n and a
+        policy that has settled stops flickering between near-equal actions."""
         t = float(max(self._episodes_seen, 1))
-        return t / (1.0 + t / (RECENCY_HORIZON_PER_PAIR * self.n_states * self.n_actions))
+        horizon = RECENCY_LEVEL_OFF_PER_PAIR * self.n_states * self.n_actions / max(self.recency_in_use, 1)
+        return t / (1.0 + t / horizon)
 
     def _improve(self, states: np.ndarray) -> None:
         """Make the policy greedy in `states` (see `greedy_update`: exact ties are broken at random, seeded)."""
