@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from keeping_logger import KeepingLogger
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger
@@ -35,17 +36,6 @@ FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]
 
 def make_model(env, **kwargs) -> OffPolicyMonteCarloControl:
     return OffPolicyMonteCarloControl("TabularPolicy", env, **kwargs)
-
-
-class KeepingLogger(Logger):
-    """A logger without output formats that keeps what was recorded and counts its dumps."""
-
-    def __init__(self) -> None:
-        super().__init__(folder=None, output_formats=[])
-        self.dumps = 0
-
-    def dump(self, step: int = 0) -> None:
-        self.dumps += 1
 
 
 class CountSteps(BaseCallback):

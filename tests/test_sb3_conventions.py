@@ -10,6 +10,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from keeping_logger import KeepingLogger
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import set_random_seed
@@ -18,17 +19,6 @@ from world_facts import CORRIDOR
 from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl, MonteCarloPrediction
 from sb3_mc.common.hyperparameters import HyperparameterError
-
-
-class KeepingLogger(Logger):
-    """A logger with no output formats that keeps what was recorded (as SB3's tests' InMemoryLogger)."""
-
-    def __init__(self) -> None:
-        super().__init__(folder=None, output_formats=[])
-        self.dumps = 0
-
-    def dump(self, step: int = 0) -> None:
-        self.dumps += 1
 
 
 class SucceedingEnv(gym.Env):

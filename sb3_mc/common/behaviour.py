@@ -42,6 +42,12 @@ PROBABILITY_TOLERANCE = 1e-6
 _SHOWN = 3  # states named in an error message
 
 
+def check_table_fits(what: str, n_states: int, n_actions: int) -> None:
+    """Refuse a (states x actions) float64 table, with a known-row flag per state, that the machine cannot hold."""
+    per_state = n_actions * 8 + 1
+    check_fits(what, n_states * per_state, per_state, "states")
+
+
 def _describe(indexer: StateIndexer, state: int) -> str:
     return f"{indexer.observation(int(state))!r} (index {int(state)})"
 
@@ -160,11 +166,8 @@ class ActionProbabilities:
         if table is not None:
             self._set_table(table)
         elif compute is not None:
-            check_fits(
-                f"the action probabilities of {what} ({n_states:,} states x {n_actions} actions)",
-                n_states * (n_actions * 8 + 1),
-                n_actions * 8 + 1,
-                "states",
+            check_table_fits(
+                f"the action probabilities of {what} ({n_states:,} states x {n_actions} actions)", n_states, n_actions
             )
             self._table = np.zeros((n_states, n_actions))
             self._known = np.zeros(n_states, dtype=bool)
@@ -236,12 +239,7 @@ class ImportanceRatios:
     def __init__(self, target: ActionProbabilities, behaviour: ActionProbabilities) -> None:
         self.target, self.behaviour = target, behaviour
         n_states, n_actions = target.n_states, target.n_actions
-        check_fits(
-            f"an importance-ratio table of {n_states:,} states x {n_actions} actions",
-            n_states * (n_actions * 8 + 1),
-            n_actions * 8 + 1,
-            "states",
-        )
+        check_table_fits(f"an importance-ratio table of {n_states:,} states x {n_actions} actions", n_states, n_actions)
         self.table = np.zeros((n_states, n_actions))
         self._known = np.zeros(n_states, dtype=bool)
         self._complete = False

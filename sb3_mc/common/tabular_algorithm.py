@@ -276,12 +276,13 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._at_start = None
         self._truncation_key = "TimeLimit.truncated"
         if getattr(self, "_clock", None) is None:
-            self._clock = RecencyClock(self._clock_recency())
-        self._clock.recency = self._clock_recency()
+            self._clock = RecencyClock(self.recency_in_use)
+        self._clock.recency = self.recency_in_use
         self.set_random_seed(self.seed)
 
-    def _clock_recency(self) -> int:
-        """The exponent of the recency weights (the algorithm's `recency`, 0 if it has none)."""
+    @property
+    def recency_in_use(self) -> int:
+        """The exponent of the recency weights: the algorithm's `recency` (0 if it has none)."""
         return int(getattr(self, "recency", 0))
 
     def set_random_seed(self, seed: int | None = None) -> None:

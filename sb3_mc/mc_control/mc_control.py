@@ -149,7 +149,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         super()._check_hyperparameters()
         self.alpha, self.recency = check_averaging(self.alpha, self.recency, auto_ok=True)
         if getattr(self, "_clock", None) is not None:
-            self._clock.recency = self._clock_recency()
+            self._clock.recency = self.recency_in_use
         self.epsilon = check_epsilon(self.epsilon)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
@@ -164,9 +164,6 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         if self.recency == "auto":
             return auto_recency(self.n_states * self.n_actions)
         return int(self.recency)
-
-    def _clock_recency(self) -> int:
-        return self.recency_in_use
 
     def _setup_model(self) -> None:
         self._setup_common()
