@@ -13,6 +13,14 @@ never taken, so after E episodes it has had about E / (cells x 4) returns with u
 E / cells even if every start in its cell took it. Printed per world: the hardest cell, the episodes it needs
 both ways, and how many cells the given budgets of episodes can settle.
 
+The start value is a second floor: draw every worse action's estimate unbiased, Q*(s, b) plus normal noise of
+the standard error its returns would have, give the best action its exact value, and evaluate the greedy policy
+of those estimates exactly. With the returns uniform exploring starts give a worse pair in a budget (and ten
+times as many) this prints the start-value gap of that policy, median and maximum of 20 draws: what averages
+could at best do with only the returns of exploring starts. (MonteCarloControl does better in large worlds
+because an action collects the returns of every passing episode while it is greedy, and worse because those
+returns come from older policies.)
+
 Run: python bench/bench_sample_floor.py [--sizes 0 10 30 100] [--budgets 0=30000,50000 30=1400000 ...]
 """
 
@@ -113,6 +121,40 @@ def floor(n: int, budgets: tuple[int, ...]) -> None:
         )
 
 
+def start_gap_with_noise(
+    env: envs.GridWorldEnv, q_star: np.ndarray, best: np.ndarray, var: np.ndarray, returns: float, draws: int = 20
+) -> tuple[float, float]:
+    """Median and maximum relative start-value gap of greedy policies of unbiased estimates (see the docstring)."""
+    rng = np.random.default_rng(0)
+    rows = np.arange(best.size)
+    live = (env.layout.kind == FREE) & ~env.layout.is_terminal
+    start = env.layout.start_state
+    optimum = q_star[start].max()
+    gaps = []
+    for _ in range(draws):
+        estimate = q_star + rng.standard_normal(q_star.shape) * np.sqrt(var / returns)
+        estimate[rows, best] = q_star[rows, best]
+        policy = np.where(live, estimate.argmax(axis=1), best)
+        gaps.append(max(optimum - policy_evaluation(env, policy, gamma=GAMMA)[start], 0.0) / abs(optimum))
+    return float(np.median(gaps)), float(np.max(gaps))
+
+
+def start_floor(n: int, budgets: tuple[int, ...]) -> None:
+    env = envs.GridWorldEnv(**open_grid(n))
+    solution = value_iteration(env, gamma=GAMMA)
+    _, var = return_variance(env, solution.policy, GAMMA)
+    cells = np.count_nonzero((env.layout.kind == FREE) & ~env.layout.is_terminal)
+    for budget in budgets:
+        for factor in (1, 10):
+            returns = factor * budget / (cells * 4)
+            median, worst = start_gap_with_noise(env, solution.Q, solution.policy, var, returns)
+            print(
+                f"  start value from unbiased estimates with {returns:,.0f} returns per worse pair "
+                f"({factor} x {budget:,} episodes of uniform exploring starts): "
+                f"gap {median:.2%} median, {worst:.2%} max"
+            )
+
+
 def parse_budgets(items: list[str]) -> dict[int, tuple[int, ...]]:
     budgets = dict(DEFAULT_BUDGETS)
     for item in items:
@@ -129,6 +171,7 @@ def main() -> None:
     budgets = parse_budgets(args.budgets)
     for n in args.sizes:
         floor(n, budgets.get(n, ()))
+        start_floor(n, budgets.get(n, ()))
 
 
 if __name__ == "__main__":

@@ -18,6 +18,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -25,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import envs  # noqa: E402
 from envs.layout import FREE  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
-from sb3_mc.dp import policy_evaluation, value_iteration  # noqa: E402
+from sb3_mc.dp import policy_evaluation, tabular_model, value_iteration  # noqa: E402
 
 GAMMA = 0.999
 NEAR_TIE = 1e-3
@@ -68,6 +70,34 @@ class ScaleWatch(BaseCallback):
         return share, value
 
 
+def gap_by_cell(env: envs.GridWorldEnv, q_star: np.ndarray, policy: np.ndarray) -> np.ndarray:
+    """Each cell's share of the start-value gap of `policy`: its discounted visits from the start times the optimal
+    value its greedy action gives up (V*(s0) - V(s0) = sum over s of d(s) (V*(s) - Q*(s, policy(s))), exactly)."""
+    n_states = policy.size
+    system = sp.identity(n_states, format="csc") - GAMMA * tabular_model(env).policy_matrix(policy).T
+    start = np.zeros(n_states)
+    start[env.layout.start_state] = 1.0
+    visits = spla.spsolve(system.tocsc(), start)
+    return visits * (q_star.max(axis=1) - q_star[np.arange(n_states), policy])
+
+
+def where_the_gap_sits(env: envs.GridWorldEnv, q_star: np.ndarray, policy: np.ndarray) -> str:
+    """How many cells carry half and 80% of the start-value gap, and how far from the start the half lies."""
+    loss = gap_by_cell(env, q_star, policy)
+    total = float(loss.sum())
+    if total <= 1e-12:
+        return "no start-value gap"
+    order = np.argsort(-loss)
+    carried = np.cumsum(loss[order]) / total
+    half = order[: int(np.searchsorted(carried, 0.5)) + 1]
+    start = np.array(env.layout.cell(env.layout.start_state))
+    far = max(int(np.abs(np.array(env.layout.cell(int(s))) - start).max()) for s in half)
+    return (
+        f"half of the final start-value gap in {half.size} cells (all within {far} cells of the start), "
+        f"80% in {int(np.searchsorted(carried, 0.8)) + 1}"
+    )
+
+
 def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks: int) -> dict:
     env = envs.GridWorldEnv(**open_grid(n))
     t = time.perf_counter()
@@ -78,6 +108,7 @@ def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks:
     model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed, **kwargs)
     watch = ScaleWatch(env, solution.Q, max(n_envs, steps // checks))
     model.learn(steps, callback=watch)
+    where = where_the_gap_sits(env, solution.Q, model.greedy_policy.copy())
     optimum = float(solution.V[env.layout.start_state])
     return {
         "n": n,
@@ -88,6 +119,7 @@ def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks:
         "optimum": optimum,
         "dp_seconds": dp_seconds,
         "episodes": model._episode_num,
+        "where": where,
     }
 
 
@@ -102,6 +134,7 @@ def report(result: dict) -> None:
     for steps, seconds, share, value in result["rows"]:
         gap = result["optimum"] - value
         print(f"  {steps:>11,}  {seconds:7.1f}  {share:13.3f}  {value:11.4f}  {gap:.4f}")
+    print(f"  {result['where']}")
 
 
 def save_png(results: list[dict], path: Path) -> None:
