@@ -41,7 +41,7 @@ from bench_scale import GAMMA, NEAR_TIE, open_grid  # noqa: E402
 
 import envs  # noqa: E402
 from envs.layout import FREE, GridLayout  # noqa: E402
-from sb3_mc.dp import policy_evaluation, tabular_model, value_iteration  # noqa: E402
+from sb3_mc.dp import DPResult, policy_evaluation, tabular_model, value_iteration  # noqa: E402
 
 # Episodes of the issue's budgets (4x3: 30k median and 50k max; the others: episodes that bench_scale's runs
 # had finished after 60 s (30x30) and 10 minutes (100x100) on two cores).
@@ -81,11 +81,17 @@ def return_variance(env: envs.GridWorldEnv, policy: np.ndarray, gamma: float) ->
     return mean_q, np.maximum(second_q - mean_q**2, 0.0)
 
 
-def floor(n: int, budgets: tuple[int, ...]) -> None:
+def solved_world(n: int) -> tuple[envs.GridWorldEnv, DPResult, np.ndarray]:
+    """The world of size n, its exact solution and the return variance of every pair under the optimal policy."""
     env = envs.GridWorldEnv(**open_grid(n))
     solution = value_iteration(env, gamma=GAMMA)
-    Q, V = solution.Q, solution.V
     _, var = return_variance(env, solution.policy, GAMMA)
+    return env, solution, var
+
+
+def floor(n: int, world: tuple[envs.GridWorldEnv, DPResult, np.ndarray], budgets: tuple[int, ...]) -> None:
+    env, solution, var = world
+    Q, V = solution.Q, solution.V
     free = np.flatnonzero((env.layout.kind == FREE) & ~env.layout.is_terminal)
     cells = free.size
     need = {2: np.zeros(cells), 3: np.zeros(cells)}
@@ -139,10 +145,8 @@ def start_gap_with_noise(
     return float(np.median(gaps)), float(np.max(gaps))
 
 
-def start_floor(n: int, budgets: tuple[int, ...]) -> None:
-    env = envs.GridWorldEnv(**open_grid(n))
-    solution = value_iteration(env, gamma=GAMMA)
-    _, var = return_variance(env, solution.policy, GAMMA)
+def start_floor(world: tuple[envs.GridWorldEnv, DPResult, np.ndarray], budgets: tuple[int, ...]) -> None:
+    env, solution, var = world
     cells = np.count_nonzero((env.layout.kind == FREE) & ~env.layout.is_terminal)
     for budget in budgets:
         for factor in (1, 10):
@@ -170,8 +174,9 @@ def main() -> None:
     args = parser.parse_args()
     budgets = parse_budgets(args.budgets)
     for n in args.sizes:
-        floor(n, budgets.get(n, ()))
-        start_floor(n, budgets.get(n, ()))
+        world = solved_world(n)
+        floor(n, world, budgets.get(n, ()))
+        start_floor(world, budgets.get(n, ()))
 
 
 if __name__ == "__main__":

@@ -455,6 +455,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         total_timesteps = check_integer("total_timesteps", total_timesteps, low=0)
         log_interval = check_integer("log_interval", log_interval, low=1, none_ok=True)
         self._check_hyperparameters()
+        self._clock.recency = self.recency_in_use  # a recency set since the last learn weighs from now on
         tb_log_name = tb_log_name or type(self).__name__
         with deferred_interrupts() as interrupts:  # a Ctrl-C from here on waits for a consistent state
             env_was_reset = reset_num_timesteps or self._last_obs is None

@@ -148,8 +148,6 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
         self.alpha, self.recency = check_averaging(self.alpha, self.recency, auto_ok=True)
-        if getattr(self, "_clock", None) is not None:
-            self._clock.recency = self.recency_in_use
         self.epsilon = check_epsilon(self.epsilon)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)

@@ -167,8 +167,6 @@ class MonteCarloPrediction(TabularMonteCarlo):
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
         self.alpha, self.recency = check_averaging(self.alpha, self.recency)
-        if getattr(self, "_clock", None) is not None:
-            self._clock.recency = self.recency
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
         self.deterministic = check_flag("deterministic", self.deterministic)
         self._check_importance_sampling()

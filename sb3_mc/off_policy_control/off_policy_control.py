@@ -139,8 +139,6 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         self.behaviour = check_behaviour(self.behaviour, getattr(self, "n_states", None), getattr(self, "n_actions", 0))
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
         _, self.recency = check_averaging(None, self.recency)
-        if getattr(self, "_clock", None) is not None:
-            self._clock.recency = self.recency
         if isinstance(self.behaviour, str) and self.behaviour == "epsilon_greedy":
             if callable(self.epsilon):
                 for progress in (1.0, 0.5, 0.0):
