@@ -21,7 +21,7 @@ could at best do with only the returns of exploring starts. (MonteCarloControl d
 because an action collects the returns of every passing episode while it is greedy, and worse because those
 returns come from older policies.)
 
-Run: python bench/bench_sample_floor.py [--sizes 0 10 30 100] [--budgets 0=30000,50000 30=1400000 ...]
+Run: python bench/bench_sample_floor.py [--sizes 0 10 30 100] [--budgets 0=30000,50000 30=3000000 ...]
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from sb3_mc.dp import DPResult, policy_evaluation, tabular_model, value_iteratio
 
 # Episodes of the issue's budgets (4x3: 30k median and 50k max; the others: episodes that bench_scale's runs
 # had finished after 60 s (30x30) and 10 minutes (100x100) on two cores).
-DEFAULT_BUDGETS = {0: (30_000, 50_000), 10: (2_500_000,), 30: (1_400_000,), 100: (4_000_000,)}
+DEFAULT_BUDGETS = {0: (30_000, 50_000), 10: (2_500_000,), 30: (3_000_000,), 100: (9_000_000,)}
 
 
 def return_variance(env: envs.GridWorldEnv, policy: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1094,3 +1094,85 @@ def test_states_never_visited_are_visible_and_predict_says_so_once():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fresh.predict(np.flatnonzero(fresh.visited), deterministic=True)  # visited states: no warning
+
+
+# ------------------------------------------------------------------------------ when learning happens
+class FlushRecorder(MonteCarloControl):
+    """Records (pending episodes, their steps, step of the log, step due) at every update."""
+
+    def _flush(self) -> None:
+        log = self._log
+        if log is not None and log.n_pending:
+            self.flushes.append((log.n_pending, log.pending_steps, log.t, log.due))
+        super()._flush()
+
+
+def updates(n_envs: int, steps: int, **kwargs) -> list[tuple[int, int, int, int | None]]:
+    """The updates of a run from scratch on an open 10x10 grid (early on its greedy policies loop for long)."""
+    world = {"rows": 10, "cols": 10, "terminals": {(0, 9): 1.0}, "start": (9, 0), "step_reward": -0.04}
+    env = GridWorldVecEnv(n_envs, seed=0, exploring_starts=True, **world)
+    model = FlushRecorder("TabularPolicy", env, seed=0, **kwargs)
+    model.flushes = []
+    model.learn(steps)
+    return model.flushes[:-1]  # the last is the flush at the end of learn, whatever its size
+
+
+def test_up_to_64_envs_learning_waits_for_16_episodes_or_1024_steps():
+    flushes = updates(64, 1_000_000)
+    assert all(episodes >= 16 or steps >= 1024 for episodes, steps, _, _ in flushes)
+    assert all(due is None for *_, due in flushes)
+    assert any(episodes < 16 for episodes, *_ in flushes), "the step limit never applied: the test shows nothing"
+    assert any(steps < 1024 for _, steps, *_ in flushes), "the episode count never applied: the test shows nothing"
+
+
+def test_with_more_envs_learning_waits_for_a_quarter_of_them_or_a_quarter_of_an_episode():
+    flushes = updates(256, 1_000_000)
+    by_count = [f for f in flushes if f[0] >= 64]
+    by_wait = [f for f in flushes if f[0] < 64]
+    assert by_count and by_wait, "one of the two limits never applied: the test shows nothing"
+    assert all(t == due for _, _, t, due in by_wait), "an update came later or earlier than the wait allows"
+    assert all(due is None or t <= due for _, _, t, due in by_count)  # at due: both limits on the same step
+    # updates that waited for 64 episodes although these held far more than 1024 steps: no step limit
+    assert any(steps > 4 * 1024 for _, steps, _, _ in by_count)
+
+
+def test_an_explicit_episodes_per_update_is_kept_with_many_envs():
+    flushes = updates(256, 300_000, episodes_per_update=8)
+    assert min(episodes for episodes, *_ in flushes) >= 8
+    assert any(episodes < 64 for episodes, *_ in flushes) and all(due is None for *_, due in flushes)
+
+
+def test_the_wait_is_a_quarter_of_the_first_pending_episodes_mean_length():
+    from sb3_mc.common.episode_log import EpisodeLog
+
+    log = EpisodeLog(3)
+    log.wait_fraction = 0.25
+    for _ in range(10):
+        log.append(np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int32), np.zeros(3, dtype=np.float32))
+    log.start[:] = [0, 2, 4]  # episodes of 10, 8 and 6 steps so far
+    log.end(np.array([0, 1]), np.zeros(2, dtype=bool))  # mean length 9: due after int(2.25) = 2 steps
+    assert log.due == 12
+    log.end(np.array([2]), np.zeros(1, dtype=bool))  # a later episode does not move it
+    assert log.due == 12
+    log.pop_pending()
+    assert log.due is None
+    log.end(np.array([0]), np.zeros(1, dtype=bool))  # an episode of no steps still waits one step
+    assert log.due == 11
+
+
+@pytest.mark.parametrize(
+    "episodes_per_update, n_envs, rule",
+    [
+        (None, 1, (16, 1024, None)),
+        (None, 64, (16, 1024, None)),
+        (None, 100, (25, None, 0.25)),
+        (None, 256, (64, None, 0.25)),
+        (None, 4096, (64, None, 0.25)),
+        (1, 256, (1, None, None)),
+        (500, 8, (500, None, None)),
+    ],
+)
+def test_update_rule(episodes_per_update, n_envs, rule):
+    from sb3_mc.common.tabular_algorithm import update_rule
+
+    assert update_rule(episodes_per_update, n_envs) == rule

@@ -36,6 +36,9 @@ class EpisodeLog:
     since `start[env]`. A finished episode is only noted (`end`); its rows stay in the ring until the
     pending episodes are gathered together (`pop_pending`), so that learning can work on large batches.
     The ring doubles whenever a running or pending episode would otherwise be overwritten.
+
+    With `wait_fraction` set, `due` is the step at which the oldest pending episodes (those that ended first) have
+    waited that fraction of their (mean) length; None while nothing is pending or without a wait limit.
     """
 
     def __init__(self, n_envs: int, capacity: int = 256) -> None:
@@ -51,6 +54,8 @@ class EpisodeLog:
         self._pending: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
         self.n_pending = 0
         self.pending_steps = 0
+        self.wait_fraction: float | None = None
+        self.due: int | None = None
 
     def clear(self) -> None:
         """Forget every running and pending episode (the env was reset)."""
@@ -60,6 +65,7 @@ class EpisodeLog:
         self._pending.clear()
         self.n_pending = 0
         self.pending_steps = 0
+        self.due = None
 
     def lengths(self) -> np.ndarray:
         """Steps taken so far in each env's running episode."""
@@ -106,6 +112,9 @@ class EpisodeLog:
 
     def end(self, envs: np.ndarray, truncated: np.ndarray) -> None:
         """The running episodes of `envs` end with the last appended step; their next episodes start now."""
+        if self.wait_fraction is not None and not self._pending and envs.size:
+            mean_length = (self.t - self.start[envs]).mean()
+            self.due = self.t + max(1, int(self.wait_fraction * mean_length))
         self._pending.append((envs, self.start[envs], self.t, truncated))
         self.n_pending += envs.size
         self.pending_steps += int(self.t * envs.size - self.start[envs].sum())
@@ -128,6 +137,7 @@ class EpisodeLog:
         self._pending.clear()
         self.n_pending = 0
         self.pending_steps = 0
+        self.due = None
         lengths = ends - starts
         longest = int(lengths.max()) if lengths.size else 0
         steps = np.arange(longest)[:, None]

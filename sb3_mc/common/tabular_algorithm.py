@@ -59,6 +59,32 @@ DEFAULT_EPISODES_PER_UPDATE = 16
 STEPS_PER_UPDATE = 1024
 
 
+# With more envs than this, episodes_per_update=None waits for a quarter of the envs' episodes (at most
+# MAX_EPISODES_PER_UPDATE) or a quarter of an episode's length instead.
+MANY_ENVS = 4 * DEFAULT_EPISODES_PER_UPDATE
+MAX_EPISODES_PER_UPDATE = 64
+WAIT_FRACTION = 0.25
+
+
+def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int | None, float | None]:
+    """When learning happens: (episodes, steps, wait), whichever comes first; None: no such limit.
+
+    An explicit episodes_per_update: that many episodes. None, up to 64 envs: 16 episodes or 1024 steps. None,
+    with more envs: a quarter of the envs' episodes (at most 64), or once the episodes that ended first have
+    waited a quarter of their length (in vectorized steps). n envs running episodes of L steps finish about
+    n / L of them per step, so either is a wait of at most about L / 4 steps whatever L is, and each update's
+    fixed cost is shared by more episodes; the wait limit starts learning at once when only a few episodes end
+    while the others loop. On a 100x100 grid with 256 envs the 1024-step limit meant an update every 4 steps
+    (about 5 episodes): waiting for 64 gave 1.6x the env steps per second and the same learning per step; with
+    1024 envs, waiting for 256 learnt less per step than 64 (bench/bench_scale.py).
+    """
+    if episodes_per_update is not None:
+        return episodes_per_update, None, None
+    if n_envs <= MANY_ENVS:
+        return DEFAULT_EPISODES_PER_UPDATE, STEPS_PER_UPDATE, None
+    return min(n_envs // 4, MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
+
+
 def _zip_path(path: Any) -> Path | None:
     """Where SB3's save writes for a path (".zip" added to a name without a suffix); None for a file object or a
     folder (SB3 handles those itself)."""
@@ -463,10 +489,11 @@ class TabularMonteCarlo(BaseAlgorithm):
                 int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
             )
             n_envs = self.env.num_envs
-            self._episodes_per_update = self.episodes_per_update or DEFAULT_EPISODES_PER_UPDATE
+            self._episodes_per_update, self._steps_per_update, wait = update_rule(self.episodes_per_update, n_envs)
             if env_was_reset or self._log is None or self._log.n_envs != n_envs:
                 self._log = self.log_class(n_envs)
                 self._at_start = np.ones(n_envs, dtype=bool)
+            self._log.wait_fraction = wait
             if getattr(self, "_poisoned", None) is None or self._poisoned.size != n_envs or env_was_reset:
                 self._poisoned = np.zeros(n_envs, dtype=bool)
             self._episode_cut = episode_cut(self.max_episode_steps, self.env, self.n_states)
@@ -512,6 +539,8 @@ class TabularMonteCarlo(BaseAlgorithm):
                     log.append(states, actions, rewards)
                     if dones.any():
                         self._finish(dones.nonzero()[0], infos)
+                    if log.due is not None and log.t >= log.due:
+                        self._flush()
                     starts = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
                     self._last_episode_starts = starts
                     if limit is not None and log.may_have_reached(limit):
@@ -560,7 +589,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         finished, truncated = self._drop_poisoned(finished, truncated)
         self._log.end(finished, truncated)
         if self._log.n_pending >= self._episodes_per_update or (
-            self.episodes_per_update is None and self._log.pending_steps >= STEPS_PER_UPDATE
+            self._steps_per_update is not None and self._log.pending_steps >= self._steps_per_update
         ):
             self._flush()
 

@@ -81,7 +81,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         only from episodes that end. None never cuts
     :param episodes_per_update: evaluate and improve once at least this many episodes have finished since the
         last update; None means 16, or fewer once their steps add up to 1024 (a long episode of a looping policy
-        is learnt from at once); 1 is the textbook's update after every episode
+        is learnt from at once); with more than 64 envs, a quarter of the envs' episodes (at most 64), or fewer
+        once the first of them have waited a quarter of their length (see `update_rule`); 1 is the textbook's
+        update after every episode
     :param nonfinite_rewards: what a NaN or infinite reward from the env does: "raise" (default; a ValueError that
         names the env, state, action and step, before anything of that episode is learnt) or "skip" (its episode is
         not learnt from, with a warning the first time)

@@ -89,7 +89,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
         env starts anew; "auto" (default) cuts only in envs without a time limit of their own, after 2 steps per
         state (at least 100); None never cuts
     :param episodes_per_update: average once this many episodes have finished (None: 16, or fewer once they
-        hold 1024 steps)
+        hold 1024 steps; with more than 64 envs, a quarter of the envs' episodes, at most 64, or fewer once the
+        first of them have waited a quarter of their length)
     :param nonfinite_rewards: what a NaN or infinite reward from the env does: "raise" (default; a ValueError that
         names the env, state, action and step, before anything of that episode is learnt) or "skip" (its episode is
         not learnt from, with a warning the first time)

@@ -70,7 +70,8 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         its env starts anew; "auto" (default): only in envs without a time limit of their own, after 2 steps per
         state (at least 100); None never cuts
     :param episodes_per_update: learn once at least this many episodes have finished since the last update; None
-        means 16, or fewer once their steps add up to 1024
+        means 16, or fewer once their steps add up to 1024; with more than 64 envs, a quarter of the envs'
+        episodes (at most 64), or fewer once the first of them have waited a quarter of their length
     :param nonfinite_rewards: a NaN or infinite reward from the env: "raise" (default) or "skip" its episode
     :param policy_kwargs: extra arguments of the policy (`q_init`: initial Q value)
     :param stats_window_size: episodes averaged for the rollout/ logs
