@@ -75,7 +75,7 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
     n / L of them per step, so either is a wait of at most about L / 4 steps whatever L is, and each update's
     fixed cost is shared by more episodes; the wait limit starts learning at once when only a few episodes end
     while the others loop. On a 100x100 grid with 256 envs the 1024-step limit meant an update every 4 steps
-    (about 5 episodes): waiting for 64 gave 1.6x the env steps per second and the same learning per step; with
+    (about 5 episodes): waiting for 64 gave 1.9x the env steps per second and the same learning per step; with
     1024 envs, waiting for 256 learnt less per step than 64 (bench/bench_scale.py).
     """
     if episodes_per_update is not None:
