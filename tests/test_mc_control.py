@@ -40,7 +40,8 @@ from envs import GridWorldEnv, GridWorldVecEnv
 from envs.blackjack_vec_env import BlackjackVecEnv
 from sb3_mc import ExploringStarts, MonteCarloControl, TabularPolicy, dp
 from sb3_mc import blackjack_model as bm
-from sb3_mc.common.episode_log import EpisodeBatch
+from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
+from sb3_mc.common.tabular_algorithm import update_rule
 from sb3_mc.mc_control.mc_control import auto_recency
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -1143,8 +1144,6 @@ def test_an_explicit_episodes_per_update_is_kept_with_many_envs():
 
 
 def test_the_wait_is_a_quarter_of_the_first_pending_episodes_mean_length():
-    from sb3_mc.common.episode_log import EpisodeLog
-
     log = EpisodeLog(3)
     log.wait_fraction = 0.25
     for _ in range(10):
@@ -1173,6 +1172,4 @@ def test_the_wait_is_a_quarter_of_the_first_pending_episodes_mean_length():
     ],
 )
 def test_update_rule(episodes_per_update, n_envs, rule):
-    from sb3_mc.common.tabular_algorithm import update_rule
-
     assert update_rule(episodes_per_update, n_envs) == rule

@@ -82,7 +82,7 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
         return episodes_per_update, None, None
     if n_envs <= MANY_ENVS:
         return DEFAULT_EPISODES_PER_UPDATE, STEPS_PER_UPDATE, None
-    return min(n_envs // 4, MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
+    return min(int(n_envs * WAIT_FRACTION), MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
 
 
 def _zip_path(path: Any) -> Path | None:
@@ -539,7 +539,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                     log.append(states, actions, rewards)
                     if dones.any():
                         self._finish(dones.nonzero()[0], infos)
-                    if log.due is not None and log.t >= log.due:
+                    if log.n_pending and self._learning_due(log):
                         self._flush()
                     starts = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
                     self._last_episode_starts = starts
@@ -571,7 +571,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             self._starts_checked = True
 
     def _finish(self, finished: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        """Record the finished episodes' statistics; learn once enough of them are pending."""
+        """Record the finished episodes' statistics and hand them to the log, pending until `_learning_due`."""
         truncated = np.zeros(finished.size, dtype=bool)
         key = self._truncation_key
         for j, i in enumerate(finished.tolist()):
@@ -588,10 +588,14 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._episodes_seen += finished.size
         finished, truncated = self._drop_poisoned(finished, truncated)
         self._log.end(finished, truncated)
-        if self._log.n_pending >= self._episodes_per_update or (
-            self._steps_per_update is not None and self._log.pending_steps >= self._steps_per_update
-        ):
-            self._flush()
+
+    def _learning_due(self, log: EpisodeLog) -> bool:
+        """Whether the pending episodes reach one of the limits of `update_rule`: episodes, steps or wait."""
+        return (
+            log.n_pending >= self._episodes_per_update
+            or (self._steps_per_update is not None and log.pending_steps >= self._steps_per_update)
+            or (log.due is not None and log.t >= log.due)
+        )
 
     def _nonfinite_rewards(self, rewards: np.ndarray, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """A NaN or infinite reward: refuse it where it enters (the tables stay as they are), or skip its episode.
