@@ -10,7 +10,7 @@ import numpy as np
 
 import envs
 from sb3_mc import MonteCarloControl
-from sb3_mc.dp import value_iteration
+from sb3_mc.dp import optimal_actions, value_iteration
 from sb3_mc.text import grid_layout, policy_picture, side_by_side, utilities, value_picture
 
 GAMMA = 1.0
@@ -54,7 +54,7 @@ def main() -> None:
     seconds = time.perf_counter() - start
     learned_v = model.q_table[np.arange(layout.n_states), model.greedy_policy]
     free = layout.start_states
-    matches = int(np.sum(model.greedy_policy[free] == solution.policy[free]))
+    matches = int(optimal_actions(solution.Q)[free, model.greedy_policy[free]].sum())  # ties count
     print(
         f"MonteCarloControl with exploring starts, gamma={GAMMA:g}: {model.num_timesteps:,} steps, "
         f"{model._episode_num:,} episodes in {seconds:.1f} s\n"
@@ -66,7 +66,7 @@ def main() -> None:
             titles=("learned policy", "optimal policy (value iteration)"),
         )
     )
-    print(f"\n{matches} of {free.size} free cells take the optimal action.\n")
+    print(f"\n{matches} of {free.size} free cells take an optimal action.\n")
     print(
         side_by_side(
             value_picture(layout, utilities(layout, learned_v, GAMMA)),

@@ -367,7 +367,7 @@ def describe(model: Any, env: gym.Env, solution: Any) -> str:
     layout = text.grid_layout(env)
     states = decision_states(env, model.n_states)
     if layout is not None:
-        body, notes = _describe_grid(model, layout, solution)
+        body, notes = _describe_grid(model, env, layout, solution)
     else:
         body, notes = _describe_table(model, env, states, solution)
     unvisited = unvisited_line(model, states, grid=layout is not None)
@@ -376,9 +376,11 @@ def describe(model: Any, env: gym.Env, solution: Any) -> str:
     return f"{body}\n\n" + "\n".join(notes) if notes else body
 
 
-def _describe_grid(model: Any, layout: Any, solution: Any) -> tuple[str, list[str]]:
-    """Policy arrows and utilities of a grid world, learned beside optimal; and how many actions are optimal."""
+def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tuple[str, list[str]]:
+    """Policy arrows and utilities of a grid world, learned beside optimal; how many actions are optimal (ties
+    count: DP's picture shows one of them) and the policy's exact value from the start."""
     from sb3_mc import text
+    from sb3_mc.dp import optimal_actions
 
     gamma = float(model.gamma)
     policy, values = learned_policy_and_values(model)
@@ -404,8 +406,9 @@ def _describe_grid(model: Any, layout: Any, solution: Any) -> tuple[str, list[st
     notes = []
     if policy is not None and solution is not None:
         free = layout.start_states
-        matches = int(np.sum(policy[free] == solution.policy[free]))
-        notes.append(f"{matches} of {free.size} free cells take the optimal action.")
+        matches = int(optimal_actions(solution.Q)[free, policy[free]].sum())
+        notes.append(f"{matches} of {free.size} free cells take an optimal action.")
+        notes.append(_start_value_note(policy, env, solution, float(model.gamma)))
     return "\n".join(lines), notes
 
 
@@ -434,19 +437,25 @@ def _describe_table(model: Any, env: gym.Env, states: np.ndarray, solution: Any)
 
 def _optimality_notes(policy: np.ndarray, env: gym.Env, states: np.ndarray, solution: Any, gamma: float) -> list[str]:
     """The policy's exact value from the env's own start beside the optimum, and the share of optimal actions."""
-    from sb3_mc.compare.runs import TIE_TOL, start_distribution
+    from sb3_mc.dp import optimal_actions
+
+    share = float(np.mean(optimal_actions(solution.Q[states])[np.arange(states.size), policy[states]]))
+    return [
+        _start_value_note(policy, env, solution, gamma),
+        f"the greedy action is optimal in {share:.0%} of the {states.size} states the agent can be in",
+    ]
+
+
+def _start_value_note(policy: np.ndarray, env: gym.Env, solution: Any, gamma: float) -> str:
+    """The exact value of `policy` from the env's own start (not an exploring one), beside the optimum's."""
+    from sb3_mc.compare.runs import start_distribution
     from sb3_mc.dp import policy_evaluation
 
     start = start_distribution(env, len(policy))
     support = start > 0
     value = float(start[support] @ policy_evaluation(env, policy, gamma=gamma)[support])
     best = float(start[support] @ solution.V[support])
-    q = solution.Q[states]
-    share = float(np.mean(q[np.arange(states.size), policy[states]] >= q.max(axis=1) - TIE_TOL))
-    return [
-        f"value of this policy from the env's start: {value:.4f} (optimal: {best:.4f}, dynamic programming)",
-        f"the greedy action is optimal in {share:.0%} of the {states.size} states the agent can be in",
-    ]
+    return f"value of this policy from the env's start: {value:.4f} (optimal: {best:.4f}, dynamic programming)"
 
 
 def _blackjack_notes(policy: np.ndarray, env: gym.Env) -> list[str]:
@@ -503,6 +512,7 @@ def save_png(model: Any, env: gym.Env, solution: Any, png: str, title: str) -> s
                     solution.policy,
                     png,
                     title=f"{type(model).__name__} on {title}",
+                    optimal_q=solution.Q,
                 )
             )
         return str(plots.save_grid_heatmap(layout, values, policy, png, title=title))

@@ -31,13 +31,16 @@ from envs.vec_env import GridWorldVecEnv
 __all__ = [
     "DPResult",
     "TabularModel",
+    "TIE_TOL",
     "greedy_policy",
+    "optimal_actions",
     "policy_evaluation",
     "policy_iteration",
     "tabular_model",
     "value_iteration",
 ]
 
+TIE_TOL = 1e-9  # actions within this of max_a Q(s, a) tie: each of them is optimal (greedy_policy takes the first)
 _PROB_TOL = 1e-6  # tolerance on sum_s' P(s' | s, a) == 1 when validating a model
 _LEAK_TOL = 1e-12  # a state "leaks" (can terminate) when its continuation mass is below 1 - _LEAK_TOL
 _IMPROVE_TOL = 1e-12  # policy iteration switches an action only for a gain larger than this
@@ -419,20 +422,28 @@ def _row_max(Q: np.ndarray) -> np.ndarray:
     return best
 
 
-def greedy_policy(Q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Greedy policy of ``Q`` with reproducible tie-breaking.
+def optimal_actions(Q: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
+    """Which actions are optimal: a bool (S, A) array, True where ``Q`` is within ``tol`` of its row maximum.
 
-    For each state, picks the lowest action index whose value is within ``tol`` of the row maximum, so
-    floating-point noise between (near-)tied actions never changes the result. ``nan`` entries are treated
-    as ``-inf``. Returns an int64 array of shape (S,).
+    With ``Q`` = Q*, every action of a tie counts (the open cells of a large grid can have two), where
+    ``greedy_policy`` shows one of them. ``nan`` entries are never optimal.
     """
     Q = np.asarray(Q, dtype=np.float64)
     if Q.ndim != 2 or Q.shape[1] == 0:
         raise ValueError(f"Q must have shape (S, A) with A >= 1, got {Q.shape}")
     if np.isnan(Q).any():
         Q = np.where(np.isnan(Q), -np.inf, Q)
-    near_best = Q >= (_row_max(Q) - tol)[:, None]
-    return np.argmax(near_best, axis=1).astype(np.int64)
+    return Q >= (_row_max(Q) - tol)[:, None]
+
+
+def greedy_policy(Q: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
+    """Greedy policy of ``Q`` with reproducible tie-breaking.
+
+    For each state, picks the lowest action index whose value is within ``tol`` of the row maximum, so
+    floating-point noise between (near-)tied actions never changes the result. ``nan`` entries are treated
+    as ``-inf``. Returns an int64 array of shape (S,).
+    """
+    return np.argmax(optimal_actions(Q, tol), axis=1).astype(np.int64)
 
 
 def _improved_policy(Q: np.ndarray, policy: np.ndarray | None) -> np.ndarray:

@@ -129,9 +129,9 @@ def _draw_grid(
     unknown: np.ndarray | None,
     norm: Any,
     title: str | None,
-    reference: np.ndarray | None = None,
+    mistakes: np.ndarray | None = None,
 ) -> int:
-    """Draw one grid heatmap on `ax`; returns how many drawn arrows differ from `reference`."""
+    """Draw one grid heatmap on `ax`; arrows of the states where `mistakes` is set are blue. Returns their count."""
     mpl = _mpl()
     cmap = mpl.colormaps[_VALUE_CMAP]
     rows, cols = layout.rows, layout.cols
@@ -177,7 +177,7 @@ def _draw_grid(
         )
         if has_arrow:
             dr, dc = MOVES[int(policy[s])]
-            wrong = reference is not None and int(policy[s]) != int(reference[s])
+            wrong = mistakes is not None and bool(mistakes[s])
             differ += int(wrong)
             half = 0.2
             ax.annotate(
@@ -208,8 +208,8 @@ def _draw_grid(
     notes = []
     if any_nan:
         notes.append("hatched: no estimate")
-    if reference is not None and policy is not None and differ:
-        notes.append(f"blue arrows: not the optimal action ({differ})")
+    if mistakes is not None and policy is not None and differ:
+        notes.append(f"blue arrows: not an optimal action ({differ})")
     if notes:
         ax.set_xlabel("; ".join(notes), fontsize=max(font * 0.75, 6))
     return differ
@@ -251,6 +251,22 @@ def save_grid_heatmap(
     return _save(fig, path)
 
 
+def _mistakes(
+    layout: GridLayout, policy: np.ndarray | None, optimal_policy: np.ndarray | None, optimal_q: np.ndarray | None
+) -> np.ndarray | None:
+    """Per state, whether `policy`'s action is not optimal: by `optimal_q` (ties count) or else `optimal_policy`."""
+    if policy is None or (optimal_policy is None and optimal_q is None):
+        return None
+    if optimal_q is None:
+        return policy != optimal_policy
+    from sb3_mc.dp import optimal_actions
+
+    q = np.asarray(optimal_q, dtype=np.float64)
+    if q.shape != (layout.n_states, len(MOVES)):
+        raise ValueError(f"optimal_q must have shape ({layout.n_states}, {len(MOVES)}) for this grid, got {q.shape}")
+    return ~optimal_actions(q)[np.arange(layout.n_states), policy]
+
+
 def save_grid_comparison(
     layout: GridLayout | Any,
     learned_values: np.ndarray,
@@ -259,26 +275,30 @@ def save_grid_comparison(
     optimal_policy: np.ndarray | None,
     path: PathLike,
     title: str | None = None,
+    optimal_q: np.ndarray | None = None,
 ) -> Path:
     """Learned (left) and optimal (right) heatmaps on one colour scale; returns the path.
 
-    Learned arrows that differ from the optimal action are drawn in blue. NaN learned values are hatched.
+    Learned arrows that are not an optimal action are drawn in blue: with `optimal_q` (Q*, (n_states, 4), e.g.
+    `value_iteration(...).Q`) every action of a tie counts as optimal, without it only `optimal_policy`'s.
+    NaN learned values are hatched.
     """
     layout = _as_layout(layout)
     learned_values = _grid_array(layout, learned_values, "learned_values")
     optimal_values = _grid_array(layout, optimal_values, "optimal_values")
     learned_policy = _grid_policy(layout, learned_policy, "learned_policy")
     optimal_policy = _grid_policy(layout, optimal_policy, "optimal_policy")
+    mistakes = _mistakes(layout, learned_policy, optimal_policy, optimal_q)
     width, height = _grid_size(layout)
     fig = _figure(2 * width + 2.0, height + 1.3)
     left, right = fig.subplots(1, 2)
     norm = _grid_norm(layout, learned_values, optimal_values)
-    differ = _draw_grid(left, layout, learned_values, learned_policy, None, norm, "learned", reference=optimal_policy)
+    differ = _draw_grid(left, layout, learned_values, learned_policy, None, norm, "learned", mistakes=mistakes)
     _draw_grid(right, layout, optimal_values, optimal_policy, None, norm, "optimal (dynamic programming)")
     fig.colorbar(_mpl().cm.ScalarMappable(norm=norm, cmap=_VALUE_CMAP), ax=[left, right], label="V(s)", shrink=0.9)
     if learned_policy is not None and optimal_policy is not None:
         drawn = int(np.isfinite(learned_values[layout.start_states]).sum())
-        summary = f"{drawn - differ} of {drawn} estimated free cells take the optimal action"
+        summary = f"{drawn - differ} of {drawn} estimated free cells take an optimal action"
         fig.suptitle(f"{title}\n{summary}" if title else summary)
     elif title:
         fig.suptitle(title)

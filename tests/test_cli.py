@@ -1,5 +1,6 @@
 """The sb3-mc command line: train, show, evaluate, gym packages, unvisited states, one-line errors for bad input."""
 
+import json
 import os
 import re
 import subprocess
@@ -9,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction
 from sb3_mc.cli import main
+from sb3_mc.dp import value_iteration
 
 TESTS = Path(__file__).resolve().parent
 # The tests folder on PYTHONPATH makes `foreign_env_package` (gym-classics2's envs) importable, not imported.
@@ -267,6 +270,29 @@ def test_the_envs_module_id_is_still_a_grid_world(capsys):
     assert code == 0
     out = capsys.readouterr().out
     assert "on envs:GridWorld4x3-v0 (16 envs)" in out and "optimal policy (dynamic programming)" in out
+
+
+# An open 3x3 grid, symmetric about the diagonal through its corners: in (1, 1) and (2, 0) moving up and moving
+# right tie exactly, and dynamic programming's picture shows up.
+OPEN_3X3 = '{"rows": 3, "cols": 3, "obstacles": [], "terminals": [[0, 2, 1.0]], "start": [2, 0]}'
+
+
+def test_show_counts_either_action_of_a_tie_as_optimal(tmp_path, capsys):
+    path = tmp_path / "open3"
+    args = ["--env", "GridWorld-v0", "--env-kwargs", OPEN_3X3, "--n-envs", "8", "--timesteps", "20000"]
+    assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    model = MonteCarloControl.load(path)
+    solution = value_iteration(envs.GridWorldEnv(**json.loads(OPEN_3X3)), gamma=1.0)
+    assert list(solution.policy[[4, 6]]) == [0, 0]  # up, of the tie up / right
+    model.policy.greedy[:] = solution.policy
+    model.policy.greedy[[4, 6]] = 1  # right: the other action of each tie
+    model.save(path)
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "8 of 8 free cells take an optimal action." in out
+    best = f"{solution.V[6]:.4f}"
+    assert f"value of this policy from the env's start: {best} (optimal: {best}, dynamic programming)" in out
 
 
 # ---------------------------------------------------------------------------------- unvisited states

@@ -10,6 +10,7 @@ from sb3_mc.dp import (
     DPResult,
     TabularModel,
     greedy_policy,
+    optimal_actions,
     policy_evaluation,
     policy_iteration,
     tabular_model,
@@ -139,6 +140,23 @@ def test_greedy_policy_ties_pick_lowest_index() -> None:
     policy = greedy_policy(Q)
     np.testing.assert_array_equal(policy, [1, 0, 1, 2, 0, 2])
     assert policy.dtype == np.int64
+
+
+def test_optimal_actions_mark_every_action_of_a_tie() -> None:
+    Q = np.array(
+        [
+            [1.0, 3.0, 3.0, 2.0],
+            [0.0, 1.0, 1.0 + 1e-12, 1.0],  # within 1e-9: all three tie
+            [0.0, 1.0, 1.0 + 1e-6, 1.0],  # a real difference: one optimal action
+            [np.nan, 0.0, 2.0, 2.0],  # NaN is never optimal
+        ]
+    )
+    expected = [[0, 1, 1, 0], [0, 1, 1, 1], [0, 0, 1, 0], [0, 0, 1, 1]]
+    np.testing.assert_array_equal(optimal_actions(Q), np.array(expected, dtype=bool))
+    np.testing.assert_array_equal(optimal_actions(Q, tol=1e-5)[2], [False, True, True, True])
+    assert all(optimal_actions(Q)[np.arange(4), greedy_policy(Q)])  # the greedy action is one of them
+    with pytest.raises(ValueError, match=r"Q must have shape \(S, A\)"):
+        optimal_actions(np.zeros(4))
 
 
 # --------------------------------------------------------------------------- FrozenLake

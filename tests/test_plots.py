@@ -117,6 +117,27 @@ def test_grid_comparison_of_a_trained_model(tmp_path, world, optimum, trained):
     assert_png(plots.save_grid_comparison(world.layout, learned, None, optimum.V, optimum.policy, tmp_path / "p.png"))
 
 
+def test_grid_comparison_marks_neither_action_of_a_tie(tmp_path):
+    open_3x3 = envs.GridWorldEnv(rows=3, cols=3, obstacles=[], terminals={(0, 2): 1.0}, start=(2, 0))
+    solution = value_iteration(open_3x3, gamma=1.0)
+    policy = solution.policy.copy()
+    policy[[4, 6]] = 1  # right in (1, 1) and (2, 0), which tie with dynamic programming's up
+    policy[0] = 2  # down in (0, 0): not optimal
+    layout = open_3x3.layout
+    by_q = plots._mistakes(layout, policy, solution.policy, solution.Q)
+    assert list(np.flatnonzero(by_q)) == [0]
+    assert list(np.flatnonzero(plots._mistakes(layout, policy, solution.policy, None))) == [0, 4, 6]
+    out = plots.save_grid_comparison(
+        layout, solution.V, policy, solution.V, solution.policy, tmp_path / "tie.png", optimal_q=solution.Q
+    )
+    assert_png(out)
+    with pytest.raises(ValueError, match=r"optimal_q must have shape \(9, 4\) for this grid, got \(9, 3\)"):
+        plots.save_grid_comparison(
+            layout, solution.V, policy, solution.V, None, tmp_path / "bad.png", optimal_q=solution.Q[:, :3]
+        )
+    assert not (tmp_path / "bad.png").exists()
+
+
 @pytest.mark.parametrize(
     ("values", "policy", "match"),
     [

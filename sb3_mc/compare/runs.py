@@ -73,7 +73,6 @@ COLUMNS = (
 )
 
 EVAL_SEED_OFFSET = 1000  # the eval env of seed s is seeded with s + 1000: never the training env's stream
-TIE_TOL = 1e-9  # an action within this of max_a Q*(s, a) counts as optimal
 
 # Keys of an algorithm's section that are not constructor arguments.
 RUN_KEYS = ("n_envs", "reward_scale")
@@ -429,13 +428,13 @@ class Evaluator:
     # ------------------------------------------------------------------------------------- metrics
     def model_metrics(self, table: np.ndarray) -> tuple[float, float, float]:
         """(policy_value, optimal_value, optimal_action_fraction); NaNs without a model."""
+        from sb3_mc.dp import optimal_actions
+
         if self.model is None:
             return float("nan"), float("nan"), float("nan")
 
         value = self.policy_value(table)
-        q = self.q_star[self.states]
-        chosen = q[np.arange(self.states.size), table[self.states]]
-        optimal = chosen >= q.max(axis=1) - TIE_TOL
+        optimal = optimal_actions(self.q_star[self.states])[np.arange(self.states.size), table[self.states]]
         fraction = float(optimal.mean()) if self.states.size else float("nan")
         return value, float(self.optimal_value), fraction
 
