@@ -47,6 +47,7 @@ RECORDED_PACKAGES = "; added to the ones `train` recorded on the model"
 RECORDED_KWARGS = "the env kwargs recorded on the model"
 LOG_FILES = ("progress.csv", "learning_curves.png")
 PLOTS_HINT = "pip install 'sb3-mc[plots]'"
+TEXT_WIDTH = 200  # the widest picture `show` and `train` print; a larger grid's is left to --png
 
 
 # ------------------------------------------------------------------------------------------ envs
@@ -387,22 +388,19 @@ def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tupl
     lines = []
     if policy is not None:
         right = text.policy_picture(layout, solution.policy) if solution is not None else ""
-        lines.append(
-            text.side_by_side(
-                text.policy_picture(layout, policy, ~model.visited),
-                right,
-                titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
-            )
-        )
-        lines.append("")
-    right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
-    lines.append(
-        text.side_by_side(
-            text.value_picture(layout, text.utilities(layout, values, gamma)),
+        picture = text.side_by_side(
+            text.policy_picture(layout, policy, ~model.visited),
             right,
-            titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
+            titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
         )
+        lines.extend([_fitting(picture, "the policy"), ""])
+    right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
+    picture = text.side_by_side(
+        text.value_picture(layout, text.utilities(layout, values, gamma)),
+        right,
+        titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
     )
+    lines.append(_fitting(picture, "the utilities"))
     notes = []
     if policy is not None and solution is not None:
         free = layout.start_states
@@ -410,6 +408,17 @@ def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tupl
         notes.append(f"{matches} of {free.size} free cells take an optimal action.")
         notes.append(_start_value_note(policy, env, solution, float(model.gamma)))
     return "\n".join(lines), notes
+
+
+def _fitting(picture: str, what: str) -> str:
+    """`picture`, or a line saying where to see it when its lines are wider than TEXT_WIDTH (a large grid)."""
+    width = max((len(line) for line in picture.splitlines()), default=0)
+    if width <= TEXT_WIDTH:
+        return picture
+    return (
+        f"({what} of this grid would print {width} characters a line; `sb3-mc show <model> --png <file>` draws it "
+        "as a picture)"
+    )
 
 
 def _describe_table(model: Any, env: gym.Env, states: np.ndarray, solution: Any) -> tuple[str, list[str]]:

@@ -36,6 +36,8 @@ _NO_ESTIMATE_RGBA = (1.0, 1.0, 1.0, 1.0)
 _STICK_COLOR = "#4c72b0"
 _HIT_COLOR = "#f2b134"
 _DIFF_COLOR = "#1f4fff"
+# Cells smaller than this (grids more than 45 cells across) get no value text, and their arrows are drawn at once.
+_DETAIL_INCHES = 0.2
 _TERMINAL_RGBA = (0.95, 0.95, 0.95, 1.0)
 _WIN_COLOR = "#1b7837"
 _LOSS_COLOR = "#b2182b"
@@ -152,6 +154,8 @@ def _draw_grid(
             image[r, c] = cmap(norm(values[s]))
     ax.imshow(image, interpolation="nearest")
 
+    detailed = _cell_inches(layout) >= _DETAIL_INCHES
+    arrows: list[tuple[float, float, float, float, str]] = []  # x, y, dx, dy, colour (compact drawing)
     for s in range(layout.n_states):
         r, c = layout.cell(s)
         kind = layout.kind[s]
@@ -166,19 +170,27 @@ def _draw_grid(
             continue
         if np.isnan(values[s]):
             any_nan = True
-            ax.add_patch(
-                mpl.patches.Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, hatch="///", edgecolor="0.7", linewidth=0)
-            )
-            ax.text(c, r, "no\nestimate", ha="center", va="center", fontsize=font * 0.7, color="0.35")
+            if detailed:
+                ax.add_patch(
+                    mpl.patches.Rectangle(
+                        (c - 0.5, r - 0.5), 1, 1, fill=False, hatch="///", edgecolor="0.7", linewidth=0
+                    )
+                )
+                ax.text(c, r, "no\nestimate", ha="center", va="center", fontsize=font * 0.7, color="0.35")
             continue
         has_arrow = policy is not None and not (unknown is not None and unknown[s])
+        wrong = has_arrow and mistakes is not None and bool(mistakes[s])
+        differ += int(wrong)
+        if not detailed:
+            if has_arrow:
+                dr, dc = MOVES[int(policy[s])]
+                arrows.append((c - 0.3 * dc, r - 0.3 * dr, 0.6 * dc, 0.6 * dr, _DIFF_COLOR if wrong else ink))
+            continue
         ax.text(
             c, r - (0.22 if has_arrow else 0.0), f"{values[s]:.3f}", ha="center", va="center", fontsize=font, color=ink
         )
         if has_arrow:
             dr, dc = MOVES[int(policy[s])]
-            wrong = mistakes is not None and bool(mistakes[s])
-            differ += int(wrong)
             half = 0.2
             ax.annotate(
                 "",
@@ -193,12 +205,15 @@ def _draw_grid(
                     "shrinkB": 0,
                 },
             )
+    if arrows:
+        x, y, dx, dy, colors = zip(*arrows, strict=True)
+        ax.quiver(x, y, dx, dy, color=list(colors), angles="xy", scale_units="xy", scale=1, width=0.0015)
 
-    ax.set_xticks(np.arange(cols))
-    ax.set_yticks(np.arange(rows))
+    ax.set_xticks(np.arange(0, cols, max(1, cols // 20)))
+    ax.set_yticks(np.arange(0, rows, max(1, rows // 20)))
     ax.set_xticks(np.arange(-0.5, cols), minor=True)
     ax.set_yticks(np.arange(-0.5, rows), minor=True)
-    ax.grid(which="minor", color="black", linewidth=1.0)
+    ax.grid(which="minor", color="black", linewidth=1.0 if detailed else 0.2)
     ax.tick_params(which="minor", length=0)
     ax.tick_params(labelsize=max(font * 0.7, 5))
     ax.set_xlim(-0.5, cols - 0.5)

@@ -295,6 +295,23 @@ def test_show_counts_either_action_of_a_tie_as_optimal(tmp_path, capsys):
     assert f"value of this policy from the env's start: {best} (optimal: {best}, dynamic programming)" in out
 
 
+@pytest.mark.parametrize(("cols", "policy_printed"), [(30, True), (60, False)])
+def test_a_grid_too_wide_for_a_terminal_is_left_to_the_png(tmp_path, capsys, cols, policy_printed):
+    kwargs = json.dumps({"rows": 2, "cols": cols, "obstacles": [], "terminals": [[0, cols - 1, 1.0]], "start": [1, 0]})
+    path = tmp_path / "wide"
+    args = ["--env", "GridWorld-v0", "--env-kwargs", kwargs, "--n-envs", "8", "--timesteps", "4000"]
+    assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 200
+    assert ("learned policy" in out) == policy_printed
+    assert ("(the policy of this grid would print" in out) != policy_printed
+    assert "(the utilities of this grid would print" in out
+    assert "`sb3-mc show <model> --png <file>` draws it as a picture" in out
+    assert f"of {2 * cols - 1} free cells take an optimal action." in out
+
+
 # ---------------------------------------------------------------------------------- unvisited states
 WALLED = '{"rows": 3, "cols": 3, "obstacles": [[0, 1], [1, 0]], "terminals": [[0, 2, 1.0]], "start": [2, 0]}'
 

@@ -138,6 +138,26 @@ def test_grid_comparison_marks_neither_action_of_a_tie(tmp_path):
     assert not (tmp_path / "bad.png").exists()
 
 
+def test_a_grid_too_large_for_text_in_its_cells_is_drawn_compactly(tmp_path):
+    wide = envs.GridWorldEnv(rows=3, cols=60, obstacles=[], terminals={(0, 59): 1.0}, start=(2, 0))
+    solution = value_iteration(wide, gamma=0.99)
+    policy = solution.policy.copy()
+    free = wide.layout.start_states
+    policy[free[:5]] = (solution.policy[free[:5]] + 2) % 4  # the opposite move: not optimal
+    mistakes = plots._mistakes(wide.layout, policy, solution.policy, solution.Q)
+    fig = plots._figure(8, 2)
+    ax = fig.add_subplot()
+    norm = plots._grid_norm(wide.layout, solution.V)
+    differ = plots._draw_grid(ax, wide.layout, solution.V, policy, None, norm, None, mistakes=mistakes)
+    assert differ == 5
+    (quiver,) = [c for c in ax.collections if type(c).__name__ == "Quiver"]  # all arrows as one artist
+    assert quiver.N == free.size
+    blue = matplotlib.colors.to_rgba(plots._DIFF_COLOR)
+    assert sum(tuple(rgba) == blue for rgba in quiver.get_facecolors()) == 5
+    assert [t.get_text() for t in ax.texts] == ["+1"]  # no value in every cell, only the terminal's reward
+    assert_png(plots.save_grid_heatmap(wide.layout, solution.V, policy, tmp_path / "wide.png"), min_height=50)
+
+
 @pytest.mark.parametrize(
     ("values", "policy", "match"),
     [
