@@ -540,12 +540,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if hasattr(model, "target_policy") and model.target_policy is None and getattr(model, "_table", None) is None:
         raise CliError(f"{args.path} evaluated a callable policy that was not saved; nothing to evaluate")
     recorder = VisitRecorder(model)
+    cut = [0]
+
+    def count_cut(local_vars: dict[str, Any], _globals: dict[str, Any]) -> None:
+        if local_vars["done"] and local_vars["info"].get("TimeLimit.truncated", False):
+            cut[0] += 1
+
     # warn=False: only SB3's "Evaluation environment is not wrapped with a ``Monitor`` wrapper" (it is wrapped);
     # the model's own warning about unvisited states stays visible.
     mean, std = evaluate_policy(
-        recorder, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic, warn=False
+        recorder, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic, warn=False, callback=count_cut
     )
     print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
+    if cut[0]:
+        print(
+            f"{cut[0]} of {args.episodes} episodes were cut by the env's time limit before they ended (their returns "
+            "are those of the steps until then): the policy does not always reach the end from where the env starts"
+        )
     unvisited = recorder.unvisited_line()
     if unvisited:
         print(unvisited)

@@ -65,6 +65,7 @@ def test_evaluate_reports_mean_and_std(trained, capsys):
     out = capsys.readouterr().out
     mean = float(out.split("mean return ")[1].split()[0])
     assert 0.6 < mean < 0.9  # the optimal policy from the start: about 0.75
+    assert "time limit" not in out
 
 
 def test_python_dash_m_runs_the_same_command_line():
@@ -293,6 +294,19 @@ def test_show_counts_either_action_of_a_tie_as_optimal(tmp_path, capsys):
     assert "8 of 8 free cells take an optimal action." in out
     best = f"{solution.V[6]:.4f}"
     assert f"value of this policy from the env's start: {best} (optimal: {best}, dynamic programming)" in out
+
+
+def test_evaluate_says_when_episodes_were_cut_by_the_time_limit(tmp_path, capsys):
+    path = tmp_path / "walls"
+    args = ["--env", "GridWorld-v0", "--env-kwargs", OPEN_3X3, "--n-envs", "8", "--timesteps", "20000"]
+    assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    model = MonteCarloControl.load(path)
+    model.policy.greedy[[1, 5]] = [3, 2]  # left in (0, 1), down in (1, 2): no move, nor slip, reaches (0, 2)
+    model.save(path)
+    capsys.readouterr()
+    assert main(["evaluate", str(path), "--episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "3 of 3 episodes were cut by the env's time limit before they ended" in out
 
 
 @pytest.mark.parametrize(("cols", "policy_printed"), [(30, True), (60, False)])
