@@ -158,12 +158,16 @@ def _load_error(error: Exception) -> str:
     return error_text(error)
 
 
-def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[str], seed: int | None = None):
-    """The policy that `--algo mc-prediction` evaluates: optimal (by DP), random, or a saved control model."""
+def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[str]):
+    """The policy that `--algo mc-prediction` evaluates: optimal (by DP), random, or a saved control model.
+
+    "random" is the equiprobable policy as a table of action probabilities, so that the model keeps it when saved
+    (`show` compares with its exact values, `evaluate` plays it); the model's seed draws its actions."""
     if spec == "random":
-        rng = np.random.default_rng(seed)  # --seed makes the evaluated random policy's actions reproducible too
+        from sb3_mc.common.tabular_spaces import StateIndexer
+
         n_actions = int(env.action_space.n)
-        return lambda _obs: int(rng.integers(n_actions))
+        return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)
     if spec == "optimal":
         from sb3_mc.dp import value_iteration
 
@@ -197,7 +201,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     env = make_eval_env(args.env, env_kwargs)
     target = None
     if args.algo == "mc-prediction":
-        target = prediction_target(args.policy or "optimal", env, args.gamma, gym_packages, args.seed)
+        target = prediction_target(args.policy or "optimal", env, args.gamma, gym_packages)
     vec_env = make_train_env(args.env, env_kwargs, args.n_envs, args.seed, not args.no_exploring_starts)
     model = make_model(args, vec_env, target)
     model.env_id, model.env_kwargs, model.gym_packages = args.env, env_kwargs, gym_packages
@@ -394,20 +398,58 @@ def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tupl
             titles=("learned policy", "optimal policy (dynamic programming)" if right else ""),
         )
         lines.extend([_fitting(picture, "the policy"), ""])
-    right = text.value_picture(layout, text.utilities(layout, solution.V, gamma)) if solution is not None else ""
+    if policy is None:  # a prediction model: beside the exact values of the policy it evaluated, where known
+        reference, title = _target_values(model, env), "true utilities of the evaluated policy"
+    else:
+        reference, title = (solution.V if solution is not None else None), "optimal utilities"
+    right = text.value_picture(layout, text.utilities(layout, reference, gamma)) if reference is not None else ""
     picture = text.side_by_side(
         text.value_picture(layout, text.utilities(layout, values, gamma)),
         right,
-        titles=("learned utilities U = R + gamma V", "optimal utilities" if right else ""),
+        titles=("learned utilities U = R + gamma V", title if right else ""),
     )
     lines.append(_fitting(picture, "the utilities"))
-    notes = []
+    notes = _prediction_notes(model, values, reference) if policy is None else []
     if policy is not None and solution is not None:
         free = layout.start_states
         matches = int(optimal_actions(solution.Q)[free, policy[free]].sum())
         notes.append(f"{matches} of {free.size} free cells take an optimal action.")
         notes.append(_start_value_note(policy, env, solution, float(model.gamma)))
     return "\n".join(lines), notes
+
+
+def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
+    """The exact V (dynamic programming) of the policy a prediction model evaluated, if the model holds it (an
+    action table or action probabilities, not a callable) and the env has a model; else None."""
+    from sb3_mc.dp import policy_evaluation
+
+    table = getattr(model, "_table", None)
+    target = getattr(model, "target_policy", None)
+    if table is not None:
+        policy = table - int(model.action_space.start)
+    elif isinstance(target, (np.ndarray, list, tuple)) and np.ndim(target) == 2:
+        policy = np.asarray(target, dtype=np.float64)
+    else:
+        return None
+    try:
+        return policy_evaluation(env, policy, gamma=float(model.gamma))
+    except (ValueError, RuntimeError):
+        return None
+
+
+def _prediction_notes(model: Any, values: np.ndarray, exact: np.ndarray | None) -> list[str]:
+    """How far a prediction model's estimates are from the exact values of its policy, over the visited states."""
+    if exact is None:
+        return []
+    seen = np.flatnonzero(model.visited & np.isfinite(exact))
+    if not seen.size:
+        return []
+    error = np.abs(values[seen] - exact[seen])
+    worst = model.indexer.observation(int(seen[np.argmax(error)]))
+    return [
+        f"error against the exact values of the evaluated policy (dynamic programming), over the {seen.size} "
+        f"visited states: mean {error.mean():.4f}, largest {error.max():.4f} (state {worst!r})"
+    ]
 
 
 def _fitting(picture: str, what: str) -> str:
@@ -441,6 +483,8 @@ def _describe_table(model: Any, env: gym.Env, states: np.ndarray, solution: Any)
         notes.extend(_blackjack_notes(policy, env))
     elif solution is not None and policy is not None:
         notes.extend(_optimality_notes(policy, env, states, solution, float(model.gamma)))
+    elif policy is None:
+        notes.extend(_prediction_notes(model, values, _target_values(model, env)))
     return "\n".join(lines), notes
 
 
@@ -530,6 +574,16 @@ def save_png(model: Any, env: gym.Env, solution: Any, png: str, title: str) -> s
     return str(plots.save_value_table_plot(values, png, title=title))
 
 
+def _plays_at_random(model: Any) -> bool:
+    """Whether `model` is a prediction model whose evaluated policy is a table of action probabilities that are
+    not all 0 or 1 (the equiprobable policy of `--policy random`, say)."""
+    target = getattr(model, "target_policy", None) if not hasattr(model, "greedy_policy") else None
+    if not isinstance(target, (np.ndarray, list, tuple)) or np.ndim(target) != 2:
+        return False
+    probs = np.asarray(target, dtype=np.float64)
+    return bool(((probs > 0) & (probs < 1)).any())
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
@@ -548,8 +602,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     # warn=False: only SB3's "Evaluation environment is not wrapped with a ``Monitor`` wrapper" (it is wrapped);
     # the model's own warning about unvisited states stays visible.
+    # A prediction model plays the policy it evaluated as it is: one of action probabilities samples them.
+    deterministic = not args.stochastic and not _plays_at_random(model)
     mean, std = evaluate_policy(
-        recorder, env, n_eval_episodes=args.episodes, deterministic=not args.stochastic, warn=False, callback=count_cut
+        recorder, env, n_eval_episodes=args.episodes, deterministic=deterministic, warn=False, callback=count_cut
     )
     print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
     if cut[0]:
@@ -618,7 +674,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("path")
     evaluate.add_argument("--episodes", type=positive_int, default=100)
     evaluate.add_argument("--seed", type=seed, default=0, help=f"seed of the env's first reset (0 to {2**32 - 1})")
-    evaluate.add_argument("--stochastic", action="store_true", help="sample the epsilon-soft policy")
+    evaluate.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="sample the epsilon-soft policy (a prediction model of action probabilities always samples them)",
+    )
     add_gym_packages_argument(evaluate, RECORDED_PACKAGES)
     evaluate.set_defaults(func=cmd_evaluate)
 

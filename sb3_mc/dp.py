@@ -718,11 +718,34 @@ def _check_policy(model: TabularModel, policy: np.ndarray) -> np.ndarray:
     return policy_arr
 
 
+def _check_probabilities(model: TabularModel, policy: np.ndarray) -> np.ndarray:
+    """Validate a stochastic policy (S, A) of action probabilities and return it as float64."""
+    S, A = model.n_states, model.n_actions
+    probs = np.asarray(policy, dtype=np.float64)
+    if probs.shape != (S, A):
+        raise ValueError(f"a policy of action probabilities must have shape ({S}, {A}), got {probs.shape}")
+    bad = np.flatnonzero(~np.isfinite(probs).all(axis=1) | (probs < 0).any(axis=1))
+    if bad.size == 0:
+        bad = np.flatnonzero(np.abs(probs.sum(axis=1) - 1.0) > _PROB_TOL)
+    if bad.size:
+        s = int(bad[0])
+        raise ValueError(
+            f"the action probabilities of state {s} are {probs[s].tolist()}: each row must be >= 0 and sum to 1"
+        )
+    return probs
+
+
 def _evaluate(model: TabularModel, policy: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
-    """(exact V, finite surrogate of V) of a validated deterministic policy."""
-    rows = model.policy_rows(policy)
-    P_pi = model.P_csr[rows]
-    R_pi = model.R.ravel()[rows]
+    """(exact V, finite surrogate of V) of a validated policy: S actions, or (S, A) action probabilities."""
+    if policy.ndim == 2:
+        S, A = policy.shape
+        mix = sp.csr_array((policy.ravel(), (np.repeat(np.arange(S), A), np.arange(S * A))), shape=(S, S * A))
+        P_pi = sp.csr_array(mix @ model.P_csr)
+        R_pi = (policy * model.R).sum(axis=1)
+    else:
+        rows = model.policy_rows(policy)
+        P_pi = model.P_csr[rows]
+        R_pi = model.R.ravel()[rows]
     if gamma < 1.0:
         V = _solve(_identity(model.n_states) - gamma * P_pi, R_pi)
         return V, V
@@ -730,7 +753,8 @@ def _evaluate(model: TabularModel, policy: np.ndarray, gamma: float) -> tuple[np
 
 
 def policy_evaluation(env_or_model: ModelLike, policy: np.ndarray, gamma: float = 1.0) -> np.ndarray:
-    """Exact value V (S,) of a deterministic policy (array of S action indices).
+    """Exact value V (S,) of a deterministic policy (array of S action indices) or of a stochastic one ((S, A)
+    action probabilities, each row summing to 1: e.g. the equiprobable random policy, or an epsilon-soft one).
 
     ``gamma < 1``: solves ``(I - gamma P_pi) V = R_pi`` with a sparse LU (``scipy.sparse.linalg.spsolve``).
 
@@ -756,10 +780,13 @@ def policy_evaluation(env_or_model: ModelLike, policy: np.ndarray, gamma: float 
     gives ``V(z) = -1``, not ``-inf``).
 
     Raises:
-        ValueError: bad gamma, policy shape != (S,), non-integer or out-of-range actions.
+        ValueError: bad gamma, policy shape not (S,) nor (S, A), non-integer or out-of-range actions, probabilities
+        that are negative, not finite or do not sum to 1.
     """
     gamma = _check_gamma(gamma)
     model = tabular_model(env_or_model)
+    if np.ndim(policy) == 2:
+        return _evaluate(model, _check_probabilities(model, policy), gamma)[0]
     return _evaluate(model, _check_policy(model, policy), gamma)[0]
 
 

@@ -13,7 +13,7 @@ import pytest
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction
 from sb3_mc.cli import main
-from sb3_mc.dp import value_iteration
+from sb3_mc.dp import policy_evaluation, value_iteration
 
 TESTS = Path(__file__).resolve().parent
 # The tests folder on PYTHONPATH makes `foreign_env_package` (gym-classics2's envs) importable, not imported.
@@ -58,6 +58,23 @@ def test_show_prints_text_and_writes_a_png(trained, tmp_path, capsys):
     assert "> > > *" in out and "^ < < <" in out and "9 of 9 free cells" in out
     assert "0.8116" in out  # the optimal utility of (0, 0)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_evaluated_as_it_plays(tmp_path, capsys):
+    path = tmp_path / "random"
+    args = ["--env", "GridWorld4x3-v0", "--algo", "mc-prediction", "--policy", "random", "--timesteps", "200000"]
+    assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    exact = policy_evaluation(envs.GridWorldEnv(), np.full((12, 4), 0.25), gamma=1.0)
+    assert "true utilities of the evaluated policy" in out and "optimal utilities" not in out
+    assert f"{exact[0] - 0.04:.4f}" in out  # the utility U = R + V of (0, 0) under the equiprobable policy
+    mean_error = float(out.split("visited states: mean ")[1].split(",")[0])
+    assert mean_error < 0.05
+    assert main(["evaluate", str(path), "--episodes", "1000", "--seed", "0"]) == 0
+    mean = float(capsys.readouterr().out.split("mean return ")[1].split()[0])
+    assert abs(mean - exact[8]) < 0.15  # the random policy played from the start (2, 0), not its most likely action
 
 
 def test_evaluate_reports_mean_and_std(trained, capsys):

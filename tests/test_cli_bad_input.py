@@ -234,8 +234,13 @@ def make_workspace(ws: Path) -> None:
         main(["train", "--env", "GridWorld4x3-v0", "--timesteps", "500", "--no-progress", "--save", str(ws / "model")])
         == 0
     )
-    prediction = ["train", "--env", "GridWorld4x3-v0", "--algo", "mc-prediction", "--policy", "random"]
-    assert main([*prediction, "--timesteps", "500", "--no-progress", "--save", str(ws / "prediction")]) == 0
+    # A prediction model as earlier versions of `sb3-mc train --policy random` saved it: its policy a callable,
+    # which cannot be saved with it.
+    from sb3_mc import MonteCarloPrediction
+
+    prediction = MonteCarloPrediction(lambda _obs: 0, "GridWorld4x3-v0", seed=0).learn(500)
+    prediction.env_id, prediction.env_kwargs, prediction.gym_packages = "GridWorld4x3-v0", {}, []
+    prediction.save(ws / "prediction")
     with zipfile.ZipFile(ws / "model.zip") as source, zipfile.ZipFile(ws / "garbage.zip", "w") as target:
         for item in source.infolist():
             target.writestr(item, b"garbage " * 64 if item.filename == "policy.pth" else source.read(item.filename))

@@ -126,6 +126,39 @@ def test_policy_validation(frozen_lake: gym.Env) -> None:
 # --------------------------------------------------------------------------- greedy policy
 
 
+def test_stochastic_policy_evaluation(frozen_lake: gym.Env) -> None:
+    model = tabular_model(frozen_lake)
+    uniform = np.full((16, 4), 0.25)
+    for gamma in (0.9, 1.0):
+        exact = policy_evaluation(frozen_lake, uniform, gamma=gamma)
+        v = np.zeros(16)  # iterative policy evaluation (Sutton & Barto 4.1) of the equiprobable policy
+        for _ in range(5000):
+            v = (uniform * (model.R + gamma * (model.P_csr @ v).reshape(16, 4))).sum(axis=1)
+        np.testing.assert_allclose(exact, v, atol=1e-10)
+    assert round(float(policy_evaluation(frozen_lake, uniform, gamma=0.9)[0]), 4) == 0.0045
+    policy = np.array([0, 3, 3, 3, 0, 0, 0, 0, 3, 1, 0, 0, 0, 2, 1, 0])
+    np.testing.assert_array_equal(  # one-hot probabilities are the deterministic policy
+        policy_evaluation(frozen_lake, np.eye(4)[policy], gamma=1.0), policy_evaluation(frozen_lake, policy, gamma=1.0)
+    )
+    up_forever = np.eye(4)[np.full(16, UP)]  # at gamma 1 valued from the structure of its chain, as deterministic
+    up = policy_evaluation(frozen_lake, np.full(16, UP), gamma=1.0)
+    np.testing.assert_array_equal(policy_evaluation(frozen_lake, up_forever, gamma=1.0), up)
+
+
+@pytest.mark.parametrize(
+    ("probs", "match"),
+    [
+        (np.full((16, 3), 1 / 3), r"must have shape \(16, 4\), got \(16, 3\)"),
+        (np.full((16, 4), 0.3), "the action probabilities of state 0 are .*: each row must be >= 0 and sum to 1"),
+        (np.vstack([np.full((15, 4), 0.25), [[1.5, -0.5, 0, 0]]]), "state 15 are \\[1.5, -0.5"),
+        (np.vstack([np.full((15, 4), 0.25), [[np.nan, 1, 0, 0]]]), "state 15"),
+    ],
+)
+def test_stochastic_policy_validation(frozen_lake: gym.Env, probs: np.ndarray, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        policy_evaluation(frozen_lake, probs)
+
+
 def test_greedy_policy_ties_pick_lowest_index() -> None:
     Q = np.array(
         [
