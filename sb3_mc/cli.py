@@ -47,6 +47,7 @@ RECORDED_PACKAGES = "; added to the ones `train` recorded on the model"
 RECORDED_KWARGS = "the env kwargs recorded on the model"
 LOG_FILES = ("progress.csv", "learning_curves.png")
 PLOTS_HINT = "pip install 'sb3-mc[plots]'"
+EXACT_TARGET_TITLE = "evaluated policy, exact (dynamic programming)"
 TEXT_WIDTH = 200  # the widest picture `show` and `train` print; a larger grid's is left to --png
 
 
@@ -555,17 +556,18 @@ def save_png(model: Any, env: gym.Env, solution: Any, png: str, title: str) -> s
     layout = text.grid_layout(env)
     policy, values = learned_policy_and_values(model)
     if layout is not None:
-        if solution is not None:
+        heading = f"{type(model).__name__} on {title}"
+        if policy is not None and solution is not None:
             return str(
                 plots.save_grid_comparison(
-                    layout,
-                    values,
-                    policy,
-                    solution.V,
-                    solution.policy,
-                    png,
-                    title=f"{type(model).__name__} on {title}",
-                    optimal_q=solution.Q,
+                    layout, values, policy, solution.V, solution.policy, png, title=heading, optimal_q=solution.Q
+                )
+            )
+        exact = _target_values(model, env) if policy is None else None
+        if exact is not None:  # a prediction model, beside the exact values of the policy it evaluated
+            return str(
+                plots.save_grid_comparison(
+                    layout, values, None, exact, None, png, title=heading, reference_title=EXACT_TARGET_TITLE
                 )
             )
         return str(plots.save_grid_heatmap(layout, values, policy, png, title=title))

@@ -291,8 +291,10 @@ def save_grid_comparison(
     path: PathLike,
     title: str | None = None,
     optimal_q: np.ndarray | None = None,
+    reference_title: str = "optimal (dynamic programming)",
 ) -> Path:
-    """Learned (left) and optimal (right) heatmaps on one colour scale; returns the path.
+    """Learned (left) and optimal (right; or other values to compare with, named by `reference_title`) heatmaps
+    on one colour scale; returns the path.
 
     Learned arrows that are not an optimal action are drawn in blue: with `optimal_q` (Q*, (n_states, 4), e.g.
     `value_iteration(...).Q`) every action of a tie counts as optimal, without it only `optimal_policy`'s.
@@ -309,7 +311,7 @@ def save_grid_comparison(
     left, right = fig.subplots(1, 2)
     norm = _grid_norm(layout, learned_values, optimal_values)
     differ = _draw_grid(left, layout, learned_values, learned_policy, None, norm, "learned", mistakes=mistakes)
-    _draw_grid(right, layout, optimal_values, optimal_policy, None, norm, "optimal (dynamic programming)")
+    _draw_grid(right, layout, optimal_values, optimal_policy, None, norm, reference_title)
     fig.colorbar(_mpl().cm.ScalarMappable(norm=norm, cmap=_VALUE_CMAP), ax=[left, right], label="V(s)", shrink=0.9)
     if learned_policy is not None and optimal_policy is not None:
         drawn = int(np.isfinite(learned_values[layout.start_states]).sum())

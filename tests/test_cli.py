@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import envs
-from sb3_mc import MonteCarloControl, MonteCarloPrediction
+from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
 from sb3_mc.cli import main
 from sb3_mc.dp import policy_evaluation, value_iteration
 
@@ -60,14 +60,23 @@ def test_show_prints_text_and_writes_a_png(trained, tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_evaluated_as_it_plays(tmp_path, capsys):
+def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_evaluated_as_it_plays(
+    tmp_path, capsys, monkeypatch
+):
     path = tmp_path / "random"
     args = ["--env", "GridWorld4x3-v0", "--algo", "mc-prediction", "--policy", "random", "--timesteps", "200000"]
     assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
     capsys.readouterr()
-    assert main(["show", str(path)]) == 0
+    drawn = []
+    comparison = plots.save_grid_comparison
+    monkeypatch.setattr(plots, "save_grid_comparison", lambda *a, **kw: drawn.append((a, kw)) or comparison(*a, **kw))
+    assert main(["show", str(path), "--png", str(tmp_path / "random.png")]) == 0
     out = capsys.readouterr().out
     exact = policy_evaluation(envs.GridWorldEnv(), np.full((12, 4), 0.25), gamma=1.0)
+    ((positional, keywords),) = drawn
+    np.testing.assert_allclose(positional[3], exact)  # the right panel: the evaluated policy's exact values
+    assert keywords["reference_title"] == "evaluated policy, exact (dynamic programming)"
+    assert (tmp_path / "random.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "true utilities of the evaluated policy" in out and "optimal utilities" not in out
     assert f"{exact[0] - 0.04:.4f}" in out  # the utility U = R + V of (0, 0) under the equiprobable policy
     mean_error = float(out.split("visited states: mean ")[1].split(",")[0])
