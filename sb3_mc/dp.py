@@ -426,7 +426,7 @@ def optimal_actions(Q: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
     """Which actions are optimal: a bool (S, A) array, True where ``Q`` is within ``tol`` of its row maximum.
 
     With ``Q`` = Q*, every action of a tie counts (the open cells of a large grid can have two), where
-    ``greedy_policy`` shows one of them. ``nan`` entries are never optimal.
+    ``greedy_policy`` shows one of them. ``nan`` entries count as ``-inf`` (so a row of them all ties).
     """
     Q = np.asarray(Q, dtype=np.float64)
     if Q.ndim != 2 or Q.shape[1] == 0:
