@@ -421,7 +421,8 @@ def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tupl
 
 def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
     """The exact V (dynamic programming) of the policy a prediction model evaluated, if the model holds it (an
-    action table or action probabilities, not a callable) and the env has a model; else None."""
+    action table or action probabilities, not a callable) and the env has a model (Blackjack: sb3_mc's); else
+    None."""
     from sb3_mc.dp import policy_evaluation
 
     table = getattr(model, "_table", None)
@@ -432,6 +433,10 @@ def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
         policy = np.asarray(target, dtype=np.float64)
     else:
         return None
+    if _is_blackjack(model.indexer):  # Blackjack-v1 has no model of its own; sb3_mc.blackjack_model is exact
+        from sb3_mc.blackjack_model import blackjack_tabular_model
+
+        env = blackjack_tabular_model()
     try:
         return policy_evaluation(env, policy, gamma=float(model.gamma))
     except (ValueError, RuntimeError):

@@ -7,12 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
-from sb3_mc.cli import main
+from sb3_mc.cli import describe, main
 from sb3_mc.dp import policy_evaluation, value_iteration
 
 TESTS = Path(__file__).resolve().parent
@@ -84,6 +85,14 @@ def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_ev
     assert main(["evaluate", str(path), "--episodes", "1000", "--seed", "0"]) == 0
     mean = float(capsys.readouterr().out.split("mean return ")[1].split()[0])
     assert abs(mean - exact[8]) < 0.15  # the random policy played from the start (2, 0), not its most likely action
+
+
+def test_a_blackjack_prediction_is_described_beside_the_exact_values_of_its_policy():
+    vec = envs.BlackjackVecEnv(64, seed=0, sab=False)  # Blackjack-v1's own rules
+    model = MonteCarloPrediction(np.full((704, 2), 0.5), vec, seed=0).learn(600_000)  # hit or stick at random
+    out = describe(model, gym.make("Blackjack-v1"), None)
+    mean_error = float(out.split("280 visited states: mean ")[1].split(",")[0])  # against sb3_mc.blackjack_model
+    assert mean_error < 0.04
 
 
 def test_evaluate_reports_mean_and_std(trained, capsys):
