@@ -170,8 +170,13 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
         n_actions = int(env.action_space.n)
         return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)
     if spec == "optimal":
+        from sb3_mc.common.tabular_spaces import StateIndexer
         from sb3_mc.dp import value_iteration
 
+        if _is_blackjack(StateIndexer(env.observation_space)):  # no model of its own: sb3_mc.blackjack_model's
+            from sb3_mc.blackjack_model import blackjack_tabular_model
+
+            env = blackjack_tabular_model()
         try:
             return value_iteration(env, gamma=gamma).policy
         except (ValueError, RuntimeError) as error:

@@ -13,6 +13,7 @@ import pytest
 
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
+from sb3_mc.blackjack_model import blackjack_tabular_model
 from sb3_mc.cli import describe, main
 from sb3_mc.dp import policy_evaluation, value_iteration
 
@@ -93,6 +94,16 @@ def test_a_blackjack_prediction_is_described_beside_the_exact_values_of_its_poli
     out = describe(model, gym.make("Blackjack-v1"), None)
     mean_error = float(out.split("280 visited states: mean ")[1].split(",")[0])  # against sb3_mc.blackjack_model
     assert mean_error < 0.04
+
+
+def test_blackjack_prediction_of_the_optimal_policy_takes_it_from_sb3_mcs_model(tmp_path, capsys):
+    path = tmp_path / "blackjack"
+    args = ["--env", "Blackjack-v1", "--algo", "mc-prediction", "--policy", "optimal", "--timesteps", "20000"]
+    assert main(["train", *args, "--n-envs", "16", "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    model = MonteCarloPrediction.load(path)
+    optimal = value_iteration(blackjack_tabular_model(), gamma=1.0).policy
+    assert np.array_equal(model.target_policy, optimal)  # Blackjack-v1 has no model: sb3_mc.blackjack_model's
+    assert "error against the exact values of the evaluated policy" in capsys.readouterr().out
 
 
 def test_evaluate_reports_mean_and_std(trained, capsys):
