@@ -53,7 +53,8 @@ TEXT_WIDTH = 200  # the widest picture `show` and `train` print; a larger grid's
 
 # ------------------------------------------------------------------------------------------ envs
 def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: int | None, exploring: bool):
-    """A VecEnv for training: the native GridWorldVecEnv for grid worlds, else a DummyVecEnv.
+    """A VecEnv for training: the native GridWorldVecEnv for grid worlds and BlackjackVecEnv for Blackjack-v1 (with
+    its kwargs `sab`, `natural` or none), else a DummyVecEnv.
 
     Any error of the env's constructor is a CliError naming the env and its kwargs; a non-tabular env, or more
     Python envs than fit (in number or in memory), is one too, found before the DummyVecEnv is built.
@@ -68,6 +69,16 @@ def make_train_env(env_id: str, env_kwargs: dict[str, Any], n_envs: int, seed: i
 
         kwargs = {"exploring_starts": True, **env_kwargs} if exploring else dict(env_kwargs)
         return built(lambda: GridWorldVecEnv(n_envs, seed=seed, **kwargs), env_id, env_kwargs, n_envs=n_envs)
+    if env_id == "Blackjack-v1" and set(env_kwargs) <= {"sab", "natural"}:
+        from envs import BlackjackVecEnv
+
+        rules = {**gym.spec(env_id).kwargs, **env_kwargs}  # the id's registered rules unless told
+        return built(
+            lambda: BlackjackVecEnv(n_envs, seed=seed, exploring_starts=exploring, **rules),
+            env_id,
+            env_kwargs,
+            n_envs=n_envs,
+        )
 
     def make() -> gym.Env:
         return make_env(env_id, exploring_starts=exploring, **env_kwargs)

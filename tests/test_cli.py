@@ -14,7 +14,8 @@ import pytest
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
 from sb3_mc.blackjack_model import blackjack_tabular_model
-from sb3_mc.cli import describe, main
+from sb3_mc.cli import describe, main, make_train_env
+from sb3_mc.cli_common import CliError
 from sb3_mc.dp import policy_evaluation, value_iteration
 
 TESTS = Path(__file__).resolve().parent
@@ -89,7 +90,7 @@ def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_ev
 
 
 def test_a_blackjack_prediction_is_described_beside_the_exact_values_of_its_policy():
-    vec = envs.BlackjackVecEnv(64, seed=0, sab=False)  # Blackjack-v1's own rules
+    vec = envs.BlackjackVecEnv(64, seed=0)  # sab=True, as Blackjack-v1 is registered
     model = MonteCarloPrediction(np.full((704, 2), 0.5), vec, seed=0).learn(600_000)  # hit or stick at random
     out = describe(model, gym.make("Blackjack-v1"), None)
     mean_error = float(out.split("280 visited states: mean ")[1].split(",")[0])  # against sb3_mc.blackjack_model
@@ -104,6 +105,18 @@ def test_blackjack_prediction_of_the_optimal_policy_takes_it_from_sb3_mcs_model(
     optimal = value_iteration(blackjack_tabular_model(), gamma=1.0).policy
     assert np.array_equal(model.target_policy, optimal)  # Blackjack-v1 has no model: sb3_mc.blackjack_model's
     assert "error against the exact values of the evaluated policy" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "sab", "natural"), [({}, True, False), ({"sab": False}, False, False), ({"natural": True}, True, True)]
+)
+def test_blackjack_trains_on_the_native_vec_env_with_the_rules_of_the_id(kwargs, sab, natural):
+    vec = make_train_env("Blackjack-v1", kwargs, 4, 0, True)
+    assert isinstance(vec, envs.BlackjackVecEnv) and vec.num_envs == 4 and vec.exploring_starts
+    assert (vec.sab, vec.natural) == (sab, natural)  # Blackjack-v1 is registered with sab=True, natural=False
+    assert type(make_train_env("Blackjack-v1", {"render_mode": None}, 2, 0, False)).__name__ == "DummyVecEnv"
+    with pytest.raises(CliError, match="sab must be True or False, got 'yes'"):
+        make_train_env("Blackjack-v1", {"sab": "yes"}, 4, 0, True)
 
 
 def test_evaluate_reports_mean_and_std(trained, capsys):
