@@ -175,21 +175,16 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
 
     "random" is the equiprobable policy as a table of action probabilities, so that the model keeps it when saved
     (`show` compares with its exact values, `evaluate` plays it); the model's seed draws its actions."""
-    if spec == "random":
-        from sb3_mc.common.tabular_spaces import StateIndexer
+    from sb3_mc.common.tabular_spaces import StateIndexer
 
+    if spec == "random":
         n_actions = int(env.action_space.n)
         return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)
     if spec == "optimal":
-        from sb3_mc.common.tabular_spaces import StateIndexer
         from sb3_mc.dp import value_iteration
 
-        if _is_blackjack(StateIndexer(env.observation_space)):  # no model of its own: sb3_mc.blackjack_model's
-            from sb3_mc.blackjack_model import blackjack_tabular_model
-
-            env = blackjack_tabular_model()
         try:
-            return value_iteration(env, gamma=gamma).policy
+            return value_iteration(_dp_model(env, StateIndexer(env.observation_space)), gamma=gamma).policy
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
     model, _, _ = load_model(spec, gym_packages)
@@ -379,6 +374,16 @@ def _is_blackjack(indexer: Any) -> bool:
     return indexer.kind == "tuple" and tuple(indexer.sizes) == (32, 11, 2)
 
 
+def _dp_model(env: gym.Env, indexer: Any) -> Any:
+    """What dynamic programming solves for `env`: the env itself (its toy-text model), or for Blackjack-v1, which
+    has none of its own, sb3_mc.blackjack_model's exact one."""
+    if _is_blackjack(indexer):
+        from sb3_mc.blackjack_model import blackjack_tabular_model
+
+        return blackjack_tabular_model()
+    return env
+
+
 def describe(model: Any, env: gym.Env, solution: Any) -> str:
     """The model's policy and values as text, beside the dynamic-programming `solution` where there is one.
 
@@ -431,7 +436,7 @@ def _describe_grid(model: Any, env: gym.Env, layout: Any, solution: Any) -> tupl
         free = layout.start_states
         matches = int(optimal_actions(solution.Q)[free, policy[free]].sum())
         notes.append(f"{matches} of {free.size} free cells take an optimal action.")
-        notes.append(_start_value_note(policy, env, solution, float(model.gamma)))
+        notes.append(_start_value_note(policy, env, solution, gamma))
     return "\n".join(lines), notes
 
 
@@ -449,12 +454,8 @@ def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
         policy = np.asarray(target, dtype=np.float64)
     else:
         return None
-    if _is_blackjack(model.indexer):  # Blackjack-v1 has no model of its own; sb3_mc.blackjack_model is exact
-        from sb3_mc.blackjack_model import blackjack_tabular_model
-
-        env = blackjack_tabular_model()
     try:
-        return policy_evaluation(env, policy, gamma=float(model.gamma))
+        return policy_evaluation(_dp_model(env, model.indexer), policy, gamma=float(model.gamma))
     except (ValueError, RuntimeError):
         return None
 
