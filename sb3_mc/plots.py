@@ -222,7 +222,7 @@ def _draw_grid(
         ax.set_title(title, fontsize=max(font, 9))
     notes = []
     if any_nan:
-        notes.append("hatched: no estimate")
+        notes.append("hatched: no estimate" if detailed else "white: no estimate")  # compact cells are not hatched
     if mistakes is not None and policy is not None and differ:
         notes.append(f"blue arrows: not an optimal action ({differ})")
     if notes:

@@ -155,6 +155,11 @@ def test_a_grid_too_large_for_text_in_its_cells_is_drawn_compactly(tmp_path):
     blue = matplotlib.colors.to_rgba(plots._DIFF_COLOR)
     assert sum(tuple(rgba) == blue for rgba in quiver.get_facecolors()) == 5
     assert [t.get_text() for t in ax.texts] == ["+1"]  # no value in every cell, only the terminal's reward
+    unknown = solution.V.copy()
+    unknown[free[0]] = np.nan
+    ax = plots._figure(8, 2).add_subplot()
+    plots._draw_grid(ax, wide.layout, unknown, policy, None, norm, None, mistakes=mistakes)
+    assert ax.get_xlabel().startswith("white: no estimate")  # a compact cell is left white, not hatched
     assert_png(plots.save_grid_heatmap(wide.layout, solution.V, policy, tmp_path / "wide.png"), min_height=50)
 
 
