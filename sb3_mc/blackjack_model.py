@@ -34,6 +34,7 @@ from gymnasium import spaces
 
 from sb3_mc import dp
 from sb3_mc.common.tabular_spaces import StateIndexer
+from sb3_mc.common.vec_attrs import first_env_attr
 
 __all__ = [
     "CARD_PROBS",
@@ -69,6 +70,7 @@ for _constant in (CARD_VALUES, CARD_PROBS, DEALER_SCORES):
     _constant.setflags(write=False)
 
 _INDEXER = StateIndexer(OBSERVATION_SPACE)
+_NO_SETTING = object()
 N_STATES = _INDEXER.n_states
 _SIZES = tuple(int(n) for n in _INDEXER.sizes)  # (32, 11, 2)
 _STRIDES = (_SIZES[1] * _SIZES[2], _SIZES[2])  # row-major, as StateIndexer ravels: (22, 2)
@@ -356,12 +358,11 @@ def rules_of(env: Any) -> Rules:
         )
     settings = []
     for setting in ("sab", "natural"):
-        try:
-            if hasattr(env, "get_attr"):
-                value = env.get_attr(setting, indices=[0])[0]
-            else:
-                value = getattr(env.unwrapped, setting)
-        except AttributeError:
-            raise ValueError(f"{env!r} has the spaces of Blackjack but no {setting!r} setting") from None
+        if hasattr(env, "get_attr"):
+            value = first_env_attr(env, setting, _NO_SETTING)
+        else:
+            value = getattr(env.unwrapped, setting, _NO_SETTING)
+        if value is _NO_SETTING:
+            raise ValueError(f"{env!r} has the spaces of Blackjack but no {setting!r} setting")
         settings.append(bool(value))
     return Rules(*settings)

@@ -56,7 +56,7 @@ _POLISH_ROUNDS = 100  # ... by at most this many rounds of policy iteration
 _MODEL_HINT = (
     "dynamic programming needs a Gymnasium toy-text model "
     "`env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]` "
-    "(e.g. Blackjack-v1 has none)"
+    "(Blackjack-v1 has none: sb3_mc.blackjack_model.blackjack_tabular_model() is its model)"
 )
 
 
@@ -237,6 +237,11 @@ def _extract_P(env_or_P: Any) -> Any:
         return env_or_P
     inner = getattr(env_or_P, "unwrapped", env_or_P)
     P = getattr(inner, "P", None)
+    if P is None and hasattr(env_or_P, "num_envs"):
+        raise ValueError(
+            f"{type(env_or_P).__name__} does not give its envs' model here (a SubprocVecEnv's envs live in other "
+            f"processes): pass the env id or one env made with gym.make; {_MODEL_HINT}"
+        )
     if P is None:
         spec = getattr(env_or_P, "spec", None)
         name = getattr(spec, "id", None) or type(inner).__name__
@@ -361,10 +366,26 @@ def _model_from_layout(layout: GridLayout) -> TabularModel:
     return TabularModel(matrix, reward)
 
 
+def _env_of(env_or_P: Any) -> Any:
+    """An env id made with ``gym.make`` (``module:Id`` too), a DummyVecEnv's first env, else the argument."""
+    if isinstance(env_or_P, str):
+        import gymnasium as gym
+
+        from sb3_mc.common.env_ids import env_spec, qualified_id
+
+        env_spec(env_or_P)  # imports the id's module; gymnasium's error names an unknown id
+        return gym.make(qualified_id(env_or_P))
+    envs = getattr(env_or_P, "envs", None)
+    if hasattr(env_or_P, "num_envs") and isinstance(envs, list) and envs:
+        return envs[0]
+    return env_or_P
+
+
 def tabular_model(env_or_P: Any) -> TabularModel:
     """Build a validated sparse :class:`TabularModel` from a toy-text env or its ``P`` mapping.
 
-    Accepts a Gymnasium env (``env.unwrapped.P`` is used, so wrappers such as TimeLimit are fine), the ``P``
+    Accepts a Gymnasium env (``env.unwrapped.P`` is used, so wrappers such as TimeLimit are fine), its id (made
+    with ``gym.make``), a DummyVecEnv of it (its first env; all of a DummyVecEnv's envs share one model), the ``P``
     mapping itself (dict of dicts or list of lists of ``(prob, next_state, reward, terminated)`` tuples), or
     an existing ``TabularModel`` (returned as is). This repository's grid worlds (``envs.GridWorldEnv``, through
     wrappers, and ``envs.GridWorldVecEnv``) are read from their layout's numpy tables instead, which gives the
@@ -377,6 +398,7 @@ def tabular_model(env_or_P: Any) -> TabularModel:
     """
     if isinstance(env_or_P, TabularModel):
         return env_or_P
+    env_or_P = _env_of(env_or_P)
     layout = _grid_layout(env_or_P)
     if layout is not None:
         return _model_from_layout(layout)

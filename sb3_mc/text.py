@@ -8,6 +8,7 @@ import numpy as np
 
 from envs.layout import ARROWS, OBSTACLE, TERMINAL, GridLayout
 from sb3_mc.common.tabular_spaces import StateIndexer
+from sb3_mc.common.vec_attrs import first_env_attr
 
 
 def grid_layout(env: Any) -> GridLayout | None:
@@ -18,15 +19,8 @@ def grid_layout(env: Any) -> GridLayout | None:
         layout = getattr(candidate, "layout", None)
         if isinstance(layout, GridLayout):
             return layout
-    get_attr = getattr(env, "get_attr", None)
-    if callable(get_attr):
-        try:
-            layout = get_attr("layout", indices=[0])[0]
-        except (AttributeError, IndexError):
-            return None
-        if isinstance(layout, GridLayout):
-            return layout
-    return None
+    layout = first_env_attr(env, "layout")
+    return layout if isinstance(layout, GridLayout) else None
 
 
 def _cells(layout: GridLayout, fill: Any) -> list[list[str]]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from sb3_mc.dp import (
     DPResult,
@@ -405,3 +407,21 @@ def test_policy_iteration_finds_zero_reward_cycle() -> None:
     np.testing.assert_allclose(pi.V, [0.0, 0.0, -1.0])
     np.testing.assert_array_equal(pi.policy, [1, 1, 0])
     np.testing.assert_allclose(value_iteration(P, gamma=1.0).V, pi.V)
+
+
+def test_an_env_id_or_a_dummy_vec_env_gives_its_env_s_model():
+    expected = value_iteration(gym.make("FrozenLake-v1")).V
+    assert np.array_equal(value_iteration("FrozenLake-v1").V, expected)
+    assert np.array_equal(value_iteration(make_vec_env("FrozenLake-v1", n_envs=2)).V, expected)
+    assert value_iteration("GridWorld4x3-v0").V[8] == pytest.approx(0.7453, abs=1e-4)  # sb3-mc's ids, bare
+
+
+def test_envs_without_a_model_here_say_where_to_find_one():
+    with pytest.raises(ValueError, match=r"blackjack_model\.blackjack_tabular_model\(\) is its model"):
+        value_iteration("Blackjack-v1")
+    venv = make_vec_env("FrozenLake-v1", n_envs=1, vec_env_cls=SubprocVecEnv)
+    try:
+        with pytest.raises(ValueError, match="SubprocVecEnv does not give its envs' model here.*pass the env id"):
+            value_iteration(venv)
+    finally:
+        venv.close()

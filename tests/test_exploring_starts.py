@@ -19,10 +19,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.envs.toy_text.blackjack import sum_hand, usable_ace
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import envs
-from sb3_mc import ExploringStarts
+from sb3_mc import ExploringStarts, MonteCarloControl
 from sb3_mc.common.exploring_starts import make_with_exploring_starts
 
 FROZEN_HOLES = {5, 7, 11, 12}
@@ -265,3 +266,38 @@ def test_make_with_exploring_starts_warns_when_it_cannot_randomise():
     assert not isinstance(env, ExploringStarts)
     message = str(record[0].message)
     assert "set_state" in message and "epsilon" in message  # what the user can do about it
+
+
+class EpisodeStarts(BaseCallback):
+    """The first state of every episode that begins during `learn` (after an end, or a cut of a looping one)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.starts: list[int] = []
+
+    def _on_step(self) -> bool:
+        self.starts += np.asarray(self.locals["new_obs"])[self.locals["starts"]].tolist()
+        return True
+
+
+@pytest.mark.parametrize(("env_id", "start"), [("GridWorld4x3-v0", 8), ("FrozenLake-v1", 0)])
+def test_a_model_made_from_an_id_starts_at_random_only_while_it_learns(env_id, start, tmp_path):
+    # Outside learn, model.get_env() is what evaluate_policy and an enjoy loop play: it starts where the env does.
+    model = MonteCarloControl("TabularPolicy", env_id, exploring_starts=True, seed=0)
+    watch = EpisodeStarts()
+    model.learn(20_000, callback=watch)
+    assert len(set(watch.starts)) >= 6
+    assert {int(model.get_env().reset()[0]) for _ in range(30)} == {start}
+    model.save(tmp_path / "mc")
+    loaded = MonteCarloControl.load(tmp_path / "mc", env=env_id)
+    assert {int(loaded.get_env().reset()[0]) for _ in range(30)} == {start}
+    watch = EpisodeStarts()
+    loaded.learn(20_000, callback=watch)
+    assert len(set(watch.starts)) >= 6
+    assert {int(loaded.get_env().reset()[0]) for _ in range(30)} == {start}
+
+
+def test_an_env_given_with_random_starts_keeps_them_outside_learn():
+    model = MonteCarloControl("TabularPolicy", ExploringStarts(gym.make("FrozenLake-v1")), seed=0)
+    model.learn(1_000)
+    assert {int(model.get_env().reset()[0]) for _ in range(200)} == FROZEN_STARTS  # the user's own choice

@@ -201,7 +201,7 @@ def test_construct_with_env_id():
     model = make_model("GridWorld4x3-v0", exploring_starts=True)
     assert isinstance(model.policy, TabularPolicy)
     assert model.env.num_envs == 1
-    assert model.env.get_attr("exploring_starts") == [True]  # the id was made with random starts
+    assert model.env.get_attr("exploring_starts") == [False]  # random starts are on only inside learn
     assert model.q_table.shape == (12, 4) and model.q_table.dtype == np.float64
     assert model.visit_counts.shape == (12, 4) and model.visit_counts.dtype == np.int64
     assert model.greedy_policy.shape == (12,)
@@ -579,6 +579,20 @@ def test_subproc_vec_env():
             model = make_model(env, seed=0)
             model.learn(4_000)  # past the 1000-step time limit of a looping first policy
         assert model.num_timesteps == 4_000
+        assert model.visit_counts.sum() > 0
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(("env_id", "cut"), [("CliffWalking-v1", 100), ("Blackjack-v1", 1408)])
+def test_subproc_vec_env_of_an_env_without_a_time_limit(env_id, cut):
+    # Reading an attribute the workers' envs lack (a TimeLimit's _max_episode_steps, the grid worlds' layout or
+    # exploring_starts) must not kill a worker: the "auto" cut of 2 steps per state applies instead.
+    env = make_vec_env(env_id, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    try:
+        model = make_model(env, exploring_starts=False, epsilon=0.1, seed=0)
+        model.learn(2_000)
+        assert model.num_timesteps == 2_000 and model._episode_cut == cut
         assert model.visit_counts.sum() > 0
     finally:
         env.close()

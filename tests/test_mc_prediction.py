@@ -156,8 +156,8 @@ def env_id_models(optimal_policy) -> dict[bool, MonteCarloPrediction]:
 @pytest.mark.parametrize("first_visit", [True, False])
 def test_exploring_starts_env_id_matches_dp_in_every_free_cell(env_id_models, optimal_policy, first_visit):
     model = env_id_models[first_visit]
-    assert model.env.get_attr("exploring_starts") == [True]  # the id was made with random starts
-    assert np.all(model.visit_counts[FREE_STATES] > 4_000)
+    assert model.env.get_attr("exploring_starts") == [False]  # random starts only inside learn: ...
+    assert np.all(model.visit_counts[FREE_STATES] > 4_000)  # ... where they reached every free cell
     assert max_error(model, dp_values(optimal_policy)) < 0.02
 
 
@@ -490,7 +490,10 @@ def test_loading_with_an_env_id_keeps_exploring_starts(tmp_path, optimal_policy)
     model.save(path)
     loaded = MonteCarloPrediction.load(path, env="GridWorld4x3-v0")
     assert loaded.exploring_starts is True
-    assert loaded.env.get_attr("exploring_starts") == [True]
+    before = loaded.visit_counts[[10, 11]].copy()
+    loaded.learn(3_000, reset_num_timesteps=False)
+    assert np.all(loaded.visit_counts[[10, 11]] > before)  # off the optimal path: reached by random starts only
+    assert loaded.env.get_attr("exploring_starts") == [False]  # which are on only inside learn
 
 
 # -------------------------------------------------------------------------------------------- Blackjack

@@ -35,7 +35,7 @@ def test_show_and_evaluate_read_the_off_policy_model(trained, capsys):
 
 
 def test_the_off_policy_file_is_not_taken_for_an_on_policy_one(trained):
-    with pytest.raises(ValueError, match="holds a OffPolicyMonteCarloControl, not a MonteCarloControl"):
+    with pytest.raises(ValueError, match="holds an OffPolicyMonteCarloControl, not a MonteCarloControl"):
         MonteCarloControl.load(trained)
 
 

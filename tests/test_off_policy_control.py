@@ -504,7 +504,7 @@ def test_load_refuses_other_algorithms_files(tmp_path):
     from sb3_mc import MonteCarloControl
 
     MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0).save(tmp_path / "on")
-    with pytest.raises(ValueError, match="holds a MonteCarloControl, not a OffPolicyMonteCarloControl"):
+    with pytest.raises(ValueError, match="holds a MonteCarloControl, not an OffPolicyMonteCarloControl"):
         OffPolicyMonteCarloControl.load(tmp_path / "on")
     with open(tmp_path / "on.zip", "rb") as file:
         with pytest.raises(ValueError, match="holds a MonteCarloControl"):

@@ -14,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3 import PPO
 
 from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
@@ -260,3 +261,26 @@ def test_file_permissions_of_new_files_follow_the_umask(tmp_path):
     os.umask(old)  # the process's umask is read once at import; a new file gets 0o666 minus it
     path = write_text(tmp_path / "new.txt", "x")
     assert path.stat().st_mode & 0o777 == 0o666 & ~old
+
+
+def test_a_model_of_another_sb3_algorithm_is_refused_naming_its_policy(tmp_path):
+    PPO("MlpPolicy", "FrozenLake-v1", n_steps=64, batch_size=64, seed=0).save(tmp_path / "ppo")
+    with pytest.raises(ValueError, match=r"another algorithm \(its policy is stable_baselines3\..*ActorCriticPolicy\)"):
+        MonteCarloControl.load(tmp_path / "ppo")
+
+
+def test_set_env_into_another_world_with_the_same_spaces_warns_once_learnt():
+    other = gym.make("GridWorld-v0", rows=4, cols=3, terminals={(0, 2): 1.0})
+    fresh = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        fresh.set_env(other)  # nothing learnt yet: nothing to mismatch
+    model = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", seed=0)
+    model.learn(500)
+    with pytest.warns(
+        UserWarning, match=r"trained on a grid world of 3 rows x 4 columns .* is set to a grid world of 4"
+    ):
+        model.set_env(other)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.set_env(gym.make("GridWorld-v0", rows=4, cols=3, terminals={(0, 2): 1.0}))  # the same as now

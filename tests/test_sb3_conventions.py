@@ -17,7 +17,7 @@ from stable_baselines3.common.utils import set_random_seed
 from world_facts import CORRIDOR
 
 from envs import GridWorldVecEnv
-from sb3_mc import MonteCarloControl, MonteCarloPrediction
+from sb3_mc import MonteCarloControl, MonteCarloPrediction, OffPolicyMonteCarloControl
 from sb3_mc.common.hyperparameters import HyperparameterError
 
 
@@ -54,6 +54,38 @@ class ActionsVsGreedy(BaseCallback):
         self.taken += int(keep.sum())
         self.off_greedy += int((actions[keep] != self.model.greedy_policy[states[keep]]).sum())
         return True
+
+
+class RolloutHooks(BaseCallback):
+    """Records each rollout start and end with the number of table updates made so far."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.events: list[tuple[str, int]] = []
+
+    def _on_rollout_start(self) -> None:
+        self.events.append(("start", self.model._n_updates))
+
+    def _on_rollout_end(self) -> None:
+        self.events.append(("end", self.model._n_updates))
+
+    def _on_step(self) -> bool:
+        return True
+
+
+# ------------------------------------------------------------------------------------------ callbacks
+@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl])
+def test_rollout_hooks_bracket_every_update(algorithm):
+    # SB3 calls on_rollout_end before each update and on_rollout_start after it; callbacks rely on both.
+    model = algorithm("TabularPolicy", GridWorldVecEnv(4, seed=0), seed=0, epsilon=0.5, episodes_per_update=4)
+    hooks = RolloutHooks()
+    model.learn(5_000, callback=hooks)
+    kinds, updates = [kind for kind, _ in hooks.events], [n for _, n in hooks.events]
+    rollouts = len(kinds) // 2
+    assert rollouts >= 20 and kinds == ["start", "end"] * rollouts
+    assert updates[0::2] == list(range(rollouts))  # rollout k starts after k updates ...
+    assert updates[1::2] == updates[0::2]  # ... and none is made inside it
+    assert model._n_updates in (rollouts - 1, rollouts)  # learn's final flush, if anything was pending
 
 
 # ------------------------------------------------------------------------------------------- logging
@@ -99,6 +131,28 @@ def test_epsilon_set_between_learn_calls_takes_effect():
     assert share == pytest.approx(0.4 * 3 / 4, abs=0.03)  # a random action is the greedy one a quarter of the time
 
 
+@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl])
+def test_epsilon_set_later_reaches_predict_at_once(algorithm):
+    # As DQN's predict reads the model's exploration rate: no learn() in between is needed.
+    model = algorithm("TabularPolicy", GridWorldVecEnv(2, seed=0), epsilon=0.5, seed=0)
+    model.learn(2_000)
+    states = np.full(4_000, 8)
+    greedy = model.greedy_policy[8]
+    assert np.mean(model.predict(states, deterministic=False)[0] != greedy) == pytest.approx(0.5 * 3 / 4, abs=0.03)
+    model.epsilon = 1e-9 if algorithm is OffPolicyMonteCarloControl else 0.0  # off-policy needs epsilon > 0
+    assert np.mean(model.predict(states, deterministic=False)[0] != greedy) == 0.0
+    model.epsilon = 2.0
+    with pytest.raises(HyperparameterError, match=r"epsilon must be a number in \(?\[?0, 1\]"):
+        model.predict(states, deterministic=False)
+    assert np.array_equal(model.predict(states, deterministic=True)[0], np.full(4_000, greedy))
+
+
+@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl])
+def test_epsilon_in_policy_kwargs_is_refused_naming_the_algorithm_s_own(algorithm):
+    with pytest.raises(HyperparameterError, match=rf"pass {algorithm.__name__}\(\.\.\., epsilon=0.5\) instead"):
+        algorithm("TabularPolicy", GridWorldVecEnv(2), policy_kwargs={"epsilon": 0.5})
+
+
 @pytest.mark.parametrize("how", ["custom_objects", "keyword"])
 def test_epsilon_given_at_load_takes_effect(tmp_path, how):
     model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0), exploring_starts=False, seed=0)
@@ -123,6 +177,11 @@ def test_a_bad_value_set_later_is_refused_before_anything_changes(tmp_path):
         model.learn(100)
     assert model.num_timesteps == before[0] and np.array_equal(model.q_table, before[1])
     model.gamma = 1.0
+    model.epsilon = 2
+    with pytest.raises(HyperparameterError, match=r"epsilon must be a number in \[0, 1\]"):
+        model.save(tmp_path / "bad")  # a file load() would refuse is never written
+    assert not list(tmp_path.iterdir())
+    model.epsilon = 0.0
     model.save(tmp_path / "mc")
     with pytest.raises(ValueError, match=r"epsilon must be a number in \[0, 1\]"):
         MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(2), epsilon=2.0)

@@ -96,3 +96,24 @@ def test_cliff_walking_is_solved_with_defaults():
         model.learn(200_000)
     base = gym.make("CliffWalking-v1").unwrapped
     assert dp.policy_evaluation(base, model.greedy_policy, gamma=1.0)[36] == -13.0
+
+
+def test_throwing_away_most_episodes_as_truncated_is_said_once():
+    # Taxi's 200-step limit cuts nearly every episode of the first policies: with learn_from_truncated=False
+    # almost nothing is learnt, which a user must be told rather than find out from the table.
+    model = MonteCarloControl("TabularPolicy", "Taxi-v4", seed=0, learn_from_truncated=False)
+    with pytest.warns(UserWarning, match=r"of the \d+ episodes of this learn\(\) were cut by a time limit") as record:
+        model.learn(20_000)
+    message = str(next(r.message for r in record if "learn_from_truncated" in str(r.message)))
+    assert "learn_from_truncated=True" in message and f"{int(model.visited.sum())} of 500 states" in message
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(2_000)  # once per model
+
+
+def test_learning_from_truncated_episodes_says_nothing_of_them():
+    model = MonteCarloControl("TabularPolicy", "FrozenLake-v1", seed=0, learn_from_truncated=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(5_000)  # episodes end in holes and at the goal, rarely at the 100-step limit
+    assert model.visited.sum() == 11

@@ -8,10 +8,12 @@ env's registered id with its keyword arguments; an env with neither has no ident
 from __future__ import annotations
 
 import json
-import warnings
 from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_mc.common.user_warnings import warn
+from sb3_mc.common.vec_attrs import first_env_attr
 
 __all__ = ["env_identity", "describe_identity", "warn_if_other_env"]
 
@@ -51,19 +53,18 @@ def describe_identity(identity: dict[str, Any]) -> str:
     return f"{identity['id']}({shown})" if shown else identity["id"]
 
 
-def warn_if_other_env(saved: dict[str, Any] | None, env: Any, path: Any) -> None:
-    """Warn (once per load) when `env` is known to be another env than the one the model was saved with."""
+def warn_if_other_env(saved: dict[str, Any] | None, env: Any, path: Any, into: str = "is loaded into") -> None:
+    """Warn (once per load or set_env) when `env` is known to be another env than the one the model was saved
+    with (or, for `set_env`, last had)."""
     if saved is None or env is None:
         return
     current = env_identity(env)
     if current is None or _canonical(current) == _canonical(saved):
         return
-    warnings.warn(
-        f"{path} was trained on {describe_identity(saved)} but is loaded into {describe_identity(current)}: both "
-        "have the same spaces, so the table loads, but its states mean other states here and its policy is "
-        "not this env's. Load it with the env it was trained on (or retrain).",
-        UserWarning,
-        stacklevel=3,
+    warn(
+        f"{path} was trained on {describe_identity(saved)} but {into} {describe_identity(current)}: both have "
+        "the same spaces, so the table fits, but this env's states or rules differ, so its values and policy are "
+        "not this env's. Use the env it was trained on (or retrain).",
     )
 
 
@@ -73,10 +74,7 @@ def _first_attr(env: Any, name: str) -> Any:
         inner = env.unwrapped
         if hasattr(inner, name):
             return getattr(inner, name)
-        try:
-            return inner.get_attr(name, indices=[0])[0]
-        except Exception:  # an env without it, or one that refuses to answer
-            return None
+        return first_env_attr(inner, name)
     unwrapped = getattr(env, "unwrapped", env)
     if name == "spec":
         return getattr(env, "spec", None)

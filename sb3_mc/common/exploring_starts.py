@@ -13,13 +13,14 @@ them is good wherever the env itself starts. The wrapper knows how to put three 
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from sb3_mc.common import user_warnings
 from sb3_mc.common.start_check import fixed_start_message
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 
@@ -127,6 +128,8 @@ class ExploringStarts(gym.Wrapper):
         chosen = default if start_states is None else list(start_states)
         self._starts = self._check_starts(chosen, allowed=None if start_states is None else default)
         self._start_index = {int(i): k for k, i in enumerate(self._start_ids.tolist())}
+        #: False: episodes start where the env starts them (a model switches this with `learn`, see below)
+        self.active = True
 
     def _check_starts(self, starts: list[Any], allowed: list[Any] | None) -> list[Any]:
         if not starts:
@@ -164,6 +167,8 @@ class ExploringStarts(gym.Wrapper):
             start = self._given_start(start)
             options = {k: v for k, v in options.items() if k != "start"} or None
         obs, info = self.env.reset(seed=seed, options=options)
+        if start is None and not self.active:
+            return obs, info
         base = self.env.unwrapped
         if start is None:
             start = self._starts[int(base.np_random.integers(len(self._starts)))]
@@ -200,9 +205,11 @@ class ExploringStarts(gym.Wrapper):
         return base._get_obs()
 
 
-def make_env(env_id: str, exploring_starts: bool = False, **kwargs: Any) -> gym.Env:
+def make_env(env_id: str, exploring_starts: bool = False, *, epsilon_ok: bool = True, **kwargs: Any) -> gym.Env:
     """`gym.make(env_id, **kwargs)`, with random start states when `exploring_starts` (see below)."""
-    return make_with_exploring_starts(env_id, **kwargs) if exploring_starts else gym.make(env_id, **kwargs)
+    if exploring_starts:
+        return make_with_exploring_starts(env_id, epsilon_ok=epsilon_ok, **kwargs)
+    return gym.make(env_id, **kwargs)
 
 
 def is_grid_world_id(env_id: str) -> bool:
@@ -213,7 +220,7 @@ def is_grid_world_id(env_id: str) -> bool:
     return isinstance(entry, str) and entry.startswith("envs.grid_world")
 
 
-def make_with_exploring_starts(env_id: str, warn: bool = True, **kwargs: Any) -> gym.Env:
+def make_with_exploring_starts(env_id: str, warn: bool = True, *, epsilon_ok: bool = True, **kwargs: Any) -> gym.Env:
     """`gym.make(env_id)` with random starts: the grid worlds' own `exploring_starts=True`, else the wrapper.
 
     An env the wrapper cannot put in a chosen state is returned as made, with a warning (unless `warn` is
@@ -230,14 +237,13 @@ def make_with_exploring_starts(env_id: str, warn: bool = True, **kwargs: Any) ->
         return ExploringStarts(env)
     except ValueError:
         if warn:
-            warnings.warn(
+            user_warnings.warn(
                 fixed_start_message(
-                    "exploring starts",
+                    None,
                     f"{env_id} is made without random starts (sb3_mc.ExploringStarts cannot put it in a chosen "
                     "state by itself)",
-                ),
-                UserWarning,
-                stacklevel=3,
+                    epsilon_ok,
+                )
             )
         return env
 
@@ -252,3 +258,53 @@ def starts_are_random(env: Any) -> bool:
             wrapped = wrapped.env
         return bool(getattr(env.unwrapped, "exploring_starts", False))
     return False
+
+
+#: Marks the layer of an env that a model made with random starts (see `starts_only_while_learning`).
+_LEARNING_ONLY = "_sb3_mc_random_starts_while_learning"
+
+
+def starts_only_while_learning(env: gym.Env) -> gym.Env:
+    """Mark an env a model made from an id so that its random starts are on only inside `learn`.
+
+    Exploring starts are a way of learning, not part of the env: outside `learn`, `model.get_env()` (what
+    `evaluate_policy(model, model.get_env())` and an enjoy loop play) starts where the env itself starts.
+    The starts are switched off here, and on inside `random_starts_while_learning`.
+    """
+    if starts_are_random(env):
+        vars(env)[_LEARNING_ONLY] = True
+        _switch(env, False)
+    return env
+
+
+@contextmanager
+def random_starts_while_learning(env: Any) -> Iterator[None]:
+    """The random starts of the envs marked by `starts_only_while_learning` in a (Vec)Env, on for the block."""
+    _set_marked(env, True)
+    try:
+        yield
+    finally:
+        _set_marked(env, False)
+
+
+def _set_marked(env: Any, on: bool) -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+
+    while isinstance(env, VecEnvWrapper):
+        env = env.venv
+    for layer in env.envs if isinstance(env, DummyVecEnv) else [env]:
+        while isinstance(layer, gym.Env):
+            if vars(layer).get(_LEARNING_ONLY):
+                _switch(layer, on)
+                break
+            layer = layer.env if isinstance(layer, gym.Wrapper) else None
+
+
+def _switch(env: gym.Env, on: bool) -> None:
+    wrapped = env
+    while isinstance(wrapped, gym.Wrapper):
+        if isinstance(wrapped, ExploringStarts):
+            wrapped.active = on
+            return
+        wrapped = wrapped.env
+    env.unwrapped.exploring_starts = on

@@ -9,17 +9,20 @@ wrapper, an `exploring_starts` flag, a toy-text `initial_state_distrib`) and oth
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
 
+from sb3_mc.common.user_warnings import warn
+from sb3_mc.common.vec_attrs import first_env_attr
+
 WATCHED_STARTS = 100
+_MISSING = object()
 
 HOW_TO_RANDOMISE = (
     "wrap the env in sb3_mc.ExploringStarts (toy-text envs with a model, sb3-mc's grid worlds and Blackjack-v1 "
-    "work as they are; any other env with set_state=... and start_states=..., see its docstring), use the grid "
-    "world's exploring_starts=True, or set epsilon > 0"
+    "work as they are; any other env with set_state=... and start_states=..., see its docstring) or use the grid "
+    "world's exploring_starts=True"
 )
 
 
@@ -33,9 +36,8 @@ def env_randomizes_starts(env: Any) -> bool | None:
     except (AttributeError, NotImplementedError, TypeError):
         pass
     for attr in ("exploring_starts", "initial_state_distrib"):
-        try:
-            value = getattr(env, attr) if hasattr(env, attr) else env.get_attr(attr, indices=[0])[0]
-        except (AttributeError, NotImplementedError, IndexError, TypeError):
+        value = getattr(env, attr) if hasattr(env, attr) else first_env_attr(env, attr, _MISSING)
+        if value is _MISSING:
             continue
         if attr == "exploring_starts":
             return bool(value)
@@ -43,19 +45,23 @@ def env_randomizes_starts(env: Any) -> bool | None:
     return None
 
 
-def fixed_start_message(algorithm: str, where: str) -> str:
+def fixed_start_message(algorithm: str | None, where: str, epsilon_ok: bool = True) -> str:
+    """The warning for exploring starts that cannot happen; `epsilon_ok`: the algorithm has an epsilon to offer."""
+    who = f"{algorithm}: " if algorithm else ""
+    other = "; or set epsilon > 0 (every action of every episode explores)" if epsilon_ok else ""
     return (
-        f"{algorithm}: exploring_starts=True, but {where}: only the first action of each episode is explored, so "
-        "the values (and the greedy actions) of states off the policy's path are never learnt. To randomise the "
-        f"starts, {HOW_TO_RANDOMISE}."
+        f"{who}exploring_starts=True, but {where}: only the first action of each episode is explored, so the values "
+        "(and the greedy actions) of states off the policy's path are never learnt. To randomise the starts, "
+        f"{HOW_TO_RANDOMISE}{other}."
     )
 
 
 class StartWatch:
     """Collects the start states of the first episodes and warns once if they are all the same state."""
 
-    def __init__(self, algorithm: str, watched: int = WATCHED_STARTS) -> None:
+    def __init__(self, algorithm: str, watched: int = WATCHED_STARTS, epsilon_ok: bool = True) -> None:
         self.algorithm = algorithm
+        self.epsilon_ok = epsilon_ok
         self.watched = watched
         self.first: int | None = None
         self.seen = 0
@@ -73,12 +79,11 @@ class StartWatch:
         self.seen += states.size
         if self.seen >= self.watched:
             self.done = True
-            warnings.warn(
+            warn(
                 fixed_start_message(
                     self.algorithm,
                     f"the first {self.seen} episodes all started in the same state (index {self.first}): the env "
                     "does not randomise its start",
+                    self.epsilon_ok,
                 ),
-                UserWarning,
-                stacklevel=4,
             )

@@ -7,10 +7,10 @@ episodes that continue across `learn` calls follow SB3's conventions.
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 import time
-import warnings
 import zipfile
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
@@ -33,7 +33,12 @@ from sb3_mc.common.averaging import RecencyClock
 from sb3_mc.common.env_identity import env_identity, warn_if_other_env
 from sb3_mc.common.env_ids import qualified_id
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
-from sb3_mc.common.exploring_starts import make_env, starts_are_random
+from sb3_mc.common.exploring_starts import (
+    make_env,
+    random_starts_while_learning,
+    starts_are_random,
+    starts_only_while_learning,
+)
 from sb3_mc.common.hyperparameters import (
     HyperparameterError,
     check_common_hyperparameters,
@@ -49,6 +54,7 @@ from sb3_mc.common.observation_check import checked
 from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces, copy_observations, set_observation
 from sb3_mc.common.time_limits import episode_cut
+from sb3_mc.common.user_warnings import warn
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
 
@@ -121,6 +127,12 @@ def check_construction_arguments(
         )
     if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
         raise HyperparameterError(f"policy_kwargs must be None or a dict, got {policy_kwargs!r}")
+    if policy_kwargs and "epsilon" in policy_kwargs and algorithm._offers_epsilon():
+        name = algorithm.__name__
+        raise HyperparameterError(
+            f"policy_kwargs epsilon would be overridden by {name}'s own epsilon, which both learning and "
+            f"predict(deterministic=False) use: pass {name}(..., epsilon={policy_kwargs['epsilon']!r}) instead"
+        )
     check_integer("stats_window_size", stats_window_size, low=1)
     check_path_or_none("tensorboard_log", tensorboard_log)
     check_verbose(verbose)
@@ -144,21 +156,34 @@ def _check_env_spaces(env: Any) -> None:
     check_tabular_spaces(env.observation_space, env.action_space)
 
 
-def _saved_by(path: Any) -> str | None:
-    """The algorithm class a saved model names (its `_saved_by` mark), or None: unmarked (saved before models were
-    marked) or unreadable here (`load` then says what is wrong). A file object is put back where it was."""
+def _saved_by(path: Any) -> tuple[str | None, str | None]:
+    """(the algorithm class a saved model names by its `_saved_by` mark, the policy class of an SB3 model saved by
+    another library), each None where it does not apply: unmarked (saved before models were marked), or unreadable
+    here (`load` then says what is wrong). A file object is put back where it was."""
     position = path.tell() if hasattr(path, "seek") and hasattr(path, "tell") else None
     if position is None and not isinstance(path, (str, os.PathLike)):
-        return None
+        return None, None
     try:
         data, _, _ = load_from_zip_file(path, load_data=True, verbose=0)
     except Exception:  # a missing or damaged file: load() reports it
-        return None
+        return None, None
     finally:
         if position is not None:
             path.seek(position)
-    name = data.get("_saved_by") if isinstance(data, dict) else None
-    return name if isinstance(name, str) else None
+    if not isinstance(data, dict):
+        return None, None
+    name = data.get("_saved_by")
+    policy = data.get("policy_class")
+    module = getattr(policy, "__module__", "")
+    foreign = (
+        f"{module}.{policy.__qualname__}" if isinstance(policy, type) and not module.startswith("sb3_mc") else None
+    )
+    return (name if isinstance(name, str) else None), foreign
+
+
+def _a(name: str) -> str:
+    """`name` with its article: "a MonteCarloControl", "an OffPolicyMonteCarloControl"."""
+    return f"{'an' if name[:1] in 'AEIOU' else 'a'} {name}"
 
 
 def algorithm_stream(seed: int) -> np.random.SeedSequence:
@@ -230,7 +255,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         )
         seed = check_seed(seed)  # a Python int: SB3 seeds Python's `random` with it
         if str(device) not in ("cpu", "auto"):
-            warnings.warn(f"tabular tables live on the CPU; device={device!r} is ignored", stacklevel=2)
+            warn(f"tabular tables live on the CPU; device={device!r} is ignored")
         if env is None and _init_setup_model:
             raise ValueError(
                 "env=None is only for loading (with _init_setup_model=False, as load() does): pass an env, an env "
@@ -238,8 +263,9 @@ class TabularMonteCarlo(BaseAlgorithm):
             )
         starts_reported = False
         if isinstance(env, str):
-            env = make_env(qualified_id(env), exploring_starts=exploring_starts)
+            env = make_env(qualified_id(env), exploring_starts=exploring_starts, epsilon_ok=self._offers_epsilon())
             starts_reported = bool(exploring_starts) and not starts_are_random(env)  # make_env has warned
+            env = starts_only_while_learning(env)
         _check_env_spaces(env)
         if isinstance(env, gym.Env):
             env = checked(env)
@@ -271,6 +297,11 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._poisoned: np.ndarray | None = None
         self._start_watch: StartWatch | None = None
         self._starts_checked = starts_reported
+
+    @classmethod
+    def _offers_epsilon(cls) -> bool:
+        """Whether the algorithm takes an `epsilon` (exploration at every step), for the warnings' advice."""
+        return "epsilon" in inspect.signature(cls).parameters
 
     # ------------------------------------------------------------------------------------- set-up
     def _check_hyperparameters(self) -> None:
@@ -338,9 +369,14 @@ class TabularMonteCarlo(BaseAlgorithm):
         ]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """SB3's set_env; with `force_reset=False` the running episodes go on in the (same) env."""
+        """SB3's set_env; with `force_reset=False` the running episodes go on in the (same) env. An env known to be
+        another one than the model learnt on (another layout or env id with the same spaces) gets a warning, as in
+        `load`."""
         _check_env_spaces(env)
+        had = (env_identity(self.env) if self.env is not None else None) or getattr(self, "_env_identity", None)
         super().set_env(checked(env) if isinstance(env, gym.Env) else env, force_reset=force_reset)
+        if self.num_timesteps > 0:  # a model that has learnt nothing yet is not another env's
+            warn_if_other_env(had, self.env, "the model", into="is set to")
         if force_reset or self._log is None or self._log.n_envs != self.env.num_envs:
             self._log = None
 
@@ -351,7 +387,9 @@ class TabularMonteCarlo(BaseAlgorithm):
         (a full disk, Ctrl-C) leaves the previous model whole, and a concurrent `load` never sees a part of one.
         The running episodes let `load(..., force_reset=False)` go on; the identity (the grid's layout, or the
         env id and kwargs) lets `load` warn when the model is put into another env with the same spaces.
+        Hyperparameters set since the last `learn` are checked first: a bad one raises before any file is written.
         """
+        self._check_hyperparameters()  # a value set since the last learn that load() would refuse: no file
         keep = self._log is not None and self._last_obs is not None and not self._log.n_pending
         self._running_episodes = self._log.running() if keep else None
         self._env_identity = env_identity(self.env) or getattr(self, "_env_identity", None)
@@ -369,9 +407,14 @@ class TabularMonteCarlo(BaseAlgorithm):
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
         """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
-        saved_by = _saved_by(path)
+        saved_by, foreign_policy = _saved_by(path)
         if saved_by is not None and saved_by != cls.__name__:
-            raise ValueError(f"{path} holds a {saved_by}, not a {cls.__name__}: load it with {saved_by}.load")
+            raise ValueError(f"{path} holds {_a(saved_by)}, not {_a(cls.__name__)}: load it with {saved_by}.load")
+        if foreign_policy is not None:
+            raise ValueError(
+                f"{path} holds a model of another algorithm (its policy is {foreign_policy}), not {_a(cls.__name__)}: "
+                "load it with that algorithm's load, e.g. PPO.load or DQN.load"
+            )
         if isinstance(env, str):
             env = cls._env_for_load(path, env)
         if isinstance(env, gym.Env):
@@ -397,7 +440,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                 f"{path} is not a readable {cls.__name__} model ({type(error).__name__}: {error})"
             ) from error
         if not isinstance(model, cls):
-            raise ValueError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}")
+            raise ValueError(f"{path} holds {_a(type(model).__name__)}, not {_a(cls.__name__)}")
         if env is not None:
             warn_if_other_env(getattr(model, "_env_identity", None), model.env, path)
         model._resume_running_episodes()
@@ -422,7 +465,25 @@ class TabularMonteCarlo(BaseAlgorithm):
             data, _, _ = load_from_zip_file(path, load_data=True)
         except Exception:  # an unreadable file is reported by load() itself
             data = None
-        return make_env(env_id, exploring_starts=bool(data and data.get("exploring_starts")))
+        exploring = bool(data and data.get("exploring_starts"))
+        return starts_only_while_learning(
+            make_env(env_id, exploring_starts=exploring, epsilon_ok=cls._offers_epsilon())
+        )
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's predict; `deterministic=False` explores as the hyperparameters say now (`model.epsilon = ...`)."""
+        if not deterministic:
+            self._sync_exploration()
+        return super().predict(observation, state, episode_start, deterministic)
+
+    def _sync_exploration(self) -> None:
+        """Give the policy the exploration rate of the hyperparameters as they are now (algorithms with one)."""
 
     # ------------------------------------------------------------------------------------ learning
     def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
@@ -441,14 +502,14 @@ class TabularMonteCarlo(BaseAlgorithm):
         says = env_randomizes_starts(self.env)
         if says is None:
             if self._start_watch is None:
-                self._start_watch = StartWatch(type(self).__name__)
+                self._start_watch = StartWatch(type(self).__name__, epsilon_ok=self._offers_epsilon())
             return
         self._starts_checked = True
         if says is False:
-            warnings.warn(
-                fixed_start_message(type(self).__name__, "this env always starts in the same state"),
-                UserWarning,
-                stacklevel=3,
+            warn(
+                fixed_start_message(
+                    type(self).__name__, "this env always starts in the same state", self._offers_epsilon()
+                ),
             )
 
     def learn(
@@ -463,7 +524,8 @@ class TabularMonteCarlo(BaseAlgorithm):
         """Train for `total_timesteps` env steps (the first multiple of n_envs at or past it).
 
         :param total_timesteps: env steps to take (summed over the envs)
-        :param callback: SB3 callback(s), called once per vectorized step; returning False stops training
+        :param callback: SB3 callback(s): `on_step` once per vectorized step (returning False stops training),
+            `on_rollout_start` / `on_rollout_end` around the steps between two updates of the tables
         :param log_interval: dump the logs every this many finished episodes (None: never)
         :param tb_log_name: tensorboard run name, by default the class name (runs are numbered `<tb_log_name>_<n>`)
         :param reset_num_timesteps: False continues the counters and the running episodes
@@ -483,8 +545,10 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._check_hyperparameters()
         self._clock.recency = self.recency_in_use  # a recency set since the last learn weighs from now on
         tb_log_name = tb_log_name or type(self).__name__
-        with deferred_interrupts() as interrupts:  # a Ctrl-C from here on waits for a consistent state
+        # a Ctrl-C from here on waits for a consistent state; an env made from an id starts at random only here
+        with deferred_interrupts() as interrupts, random_starts_while_learning(self.env):
             env_was_reset = reset_num_timesteps or self._last_obs is None
+            episodes_before, self._truncated_dropped = self._episodes_seen, 0
             total_timesteps, callback = self._setup_learn(
                 int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
             )
@@ -506,6 +570,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                 self._flush()  # the finished episodes, even on a KeyboardInterrupt (the flush defers SIGINT)
         if not logger_is_read(self.logger):
             self._record_logs()  # a plain in-memory logger keeps the final figures in name_to_value
+        self._warn_if_truncations_dropped(self._episodes_seen - episodes_before)
         callback.on_training_end()
         return self
 
@@ -523,6 +588,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         next_log = (self._episode_num // log_interval + 1) * log_interval if log_interval else None
         logs_are_seen = logger_is_read(self.logger)
         interrupts.check()  # a Ctrl-C during the set-up
+        callback.on_rollout_start()  # a rollout: the steps between two updates of the tables
         while self.num_timesteps < total_timesteps:
             states = indexer.index_batch(self._last_obs)
             if self._start_watch is not None and self._last_episode_starts.any():
@@ -540,11 +606,13 @@ class TabularMonteCarlo(BaseAlgorithm):
                     if dones.any():
                         self._finish(dones.nonzero()[0], infos)
                     if log.n_pending and self._learning_due(log):
-                        self._flush()
+                        self._update(callback)
                     starts = dones if dones.dtype == np.bool_ else np.asarray(dones, dtype=bool)
                     self._last_episode_starts = starts
                     if limit is not None and log.may_have_reached(limit):
                         cut, new_obs = self._cut_long_episodes(limit, new_obs)
+                        if log.n_pending:
+                            self._update(callback)  # the cut episodes at once, and any others pending
                         starts = starts | cut
                     self._at_start = starts
                     self._last_obs = new_obs
@@ -563,6 +631,7 @@ class TabularMonteCarlo(BaseAlgorithm):
                     self.dump_logs()
                 next_log = (self._episode_num // log_interval + 1) * log_interval
             interrupts.check()
+        callback.on_rollout_end()  # the last update is `learn`'s flush of what is pending
 
     def _watch_starts(self, states: np.ndarray) -> None:
         self._start_watch.add(states)
@@ -620,9 +689,7 @@ class TabularMonteCarlo(BaseAlgorithm):
             )
         if not self._nonfinite_warned:
             self._nonfinite_warned = True
-            warnings.warn(
-                f"{where}: its episode is not learnt from (nonfinite_rewards='skip')", UserWarning, stacklevel=4
-            )
+            warn(f"{where}: its episode is not learnt from (nonfinite_rewards='skip')")
         self._poisoned[bad] = True
         return np.where(np.isfinite(rewards), rewards, 0.0).astype(rewards.dtype, copy=False)
 
@@ -635,6 +702,12 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._poisoned[envs[poisoned]] = False
         return envs[~poisoned], truncated[~poisoned]
 
+    def _update(self, callback: BaseCallback) -> None:
+        """Learn from the pending episodes: the end of one SB3 rollout and the start of the next."""
+        callback.on_rollout_end()
+        self._flush()
+        callback.on_rollout_start()
+
     def _flush(self) -> None:
         """Learn from every pending finished episode, in a critical section: a Ctrl-C cannot cut it in half."""
         if self._log is not None and self._log.n_pending:
@@ -642,7 +715,8 @@ class TabularMonteCarlo(BaseAlgorithm):
                 self._learn_from(*self._log.pop_pending())
 
     def _cut_long_episodes(self, limit: int, new_obs: Any) -> tuple[np.ndarray, Any]:
-        """Learn from running episodes of `limit` steps as truncated there, and start new episodes in their envs.
+        """End running episodes of `limit` steps as truncated there (for `_run` to learn from at once), and start
+        new episodes in their envs.
 
         The envs are reset one by one where the VecEnv allows it (`env_method("reset")`: DummyVecEnv,
         SubprocVecEnv), so that a start-randomising env starts anew; elsewhere the env goes on from where it is.
@@ -653,18 +727,16 @@ class TabularMonteCarlo(BaseAlgorithm):
         envs = np.flatnonzero(self._log.lengths() >= limit)
         if not self._long_episode_warned:
             self._long_episode_warned = True
-            warnings.warn(
+            warn(
                 f"{type(self).__name__}: an episode has run {limit} steps without ending (the env has no time limit "
                 "of its own and the policy loops): it is learnt from as an episode truncated there, and the env "
-                "starts a new one. This is expected early in training; to choose the cut, wrap the env in "
-                "gymnasium.wrappers.TimeLimit or set max_episode_steps",
-                UserWarning,
-                stacklevel=4,
+                "starts a new one. This is expected early in training; to choose the cut, give the env a time limit "
+                "(gym.make(id, max_episode_steps=N), gymnasium.wrappers.TimeLimit, or on the command line --env-kwargs "
+                "'{\"max_episode_steps\": N}') or set the algorithm's max_episode_steps",
             )
         self._episodes_seen += envs.size
         kept, truncated = self._drop_poisoned(envs, np.ones(envs.size, dtype=bool))
         self._log.end(kept, truncated)
-        self._flush()
         new_obs = self._reset_envs(envs, new_obs)
         cut = np.zeros(self._log.n_envs, dtype=bool)
         cut[envs] = True
@@ -685,8 +757,22 @@ class TabularMonteCarlo(BaseAlgorithm):
             set_observation(obs, i, first)
         return obs
 
+    def _warn_if_truncations_dropped(self, episodes: int) -> None:
+        """Once per model: most episodes of a `learn` were cut and, with learn_from_truncated=False, thrown away."""
+        dropped = self._truncated_dropped
+        if getattr(self, "_truncations_warned", False) or dropped == 0 or 2 * dropped < episodes:
+            return
+        self._truncations_warned = True
+        warn(
+            f"{type(self).__name__}: {dropped} of the {episodes} episodes of this learn() were cut by a time limit "
+            f"and, with learn_from_truncated=False, not learnt from ({int(self.visited.sum())} of {self.n_states} "
+            "states visited so far). Set learn_from_truncated=True to learn from them as if they had ended where "
+            "they were cut, or give the env a longer time limit"
+        )
+
     def _learn_from(self, batch: EpisodeBatch, truncated: np.ndarray) -> None:
         if not self.learn_from_truncated and truncated.any():
+            self._truncated_dropped += int(truncated.sum())
             keep = ~truncated
             if not keep.any():
                 return

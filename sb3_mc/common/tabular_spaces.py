@@ -42,7 +42,10 @@ class StateIndexer:
             sizes, starts = [int(n) for n in space.nvec], [int(s) for s in np.broadcast_to(space.start, space.shape)]
         elif isinstance(space, spaces.Tuple) and len(space.spaces) > 0:
             if not all(isinstance(sub, spaces.Discrete) for sub in space.spaces):
-                raise ValueError(f"a Tuple observation space must hold only Discrete spaces; got {space}. {SUPPORTED}")
+                raise ValueError(
+                    f"a Tuple observation space must hold only Discrete spaces, got {space}: tabular methods need "
+                    f"{SUPPORTED}"
+                )
             self.kind = "tuple"
             sizes, starts = [int(s.n) for s in space.spaces], [int(s.start) for s in space.spaces]
         else:

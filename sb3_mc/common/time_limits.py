@@ -18,6 +18,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
 
+from sb3_mc.common.vec_attrs import first_env_attr
+
 AUTO_STEPS_PER_STATE = 2
 AUTO_MIN_STEPS = 100
 AUTO_MAX_STEPS = 10_000
@@ -31,10 +33,7 @@ def env_time_limit(env: Any) -> int | None:
     """
     limit = getattr(env, "max_episode_steps", None)
     if limit is None:
-        try:
-            limit = env.get_attr("_max_episode_steps", indices=[0])[0]
-        except (AttributeError, NotImplementedError, IndexError, TypeError):
-            limit = None
+        limit = first_env_attr(env, "_max_episode_steps")
     if isinstance(limit, (int, np.integer)) and not isinstance(limit, bool) and limit > 0:
         return int(limit)
     return None

@@ -150,9 +150,12 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
         self.alpha, self.recency = check_averaging(self.alpha, self.recency, auto_ok=True)
-        self.epsilon = check_epsilon(self.epsilon)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
+        self._sync_exploration()
+
+    def _sync_exploration(self) -> None:
+        self.epsilon = check_epsilon(self.epsilon)
         progress = getattr(self, "_current_progress_remaining", 1.0)
         self.exploration_rate = float(self.epsilon(progress) if callable(self.epsilon) else self.epsilon)
         if isinstance(getattr(self, "policy", None), TabularPolicy):

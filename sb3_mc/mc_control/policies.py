@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -13,6 +12,7 @@ from stable_baselines3.common.policies import BasePolicy
 from envs.memory import check_fits
 from sb3_mc.common.hyperparameters import check_finite, check_unit_interval
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+from sb3_mc.common.user_warnings import warn
 
 # Q value, total weight and count of a state-action pair (float64, float64, int64); the greedy action adds 8 a state.
 TABLE_BYTES_PER_PAIR = 24
@@ -132,14 +132,13 @@ class TabularPolicy(BasePolicy):
             return
         self._unvisited_warned = True
         state = int(states[np.flatnonzero(counts == 0)[0]])
-        warnings.warn(
+        warn(
             f"predict() was asked for the action of state {self.indexer.observation(state)!r} (index {state}), which "
-            f"training never visited: its action ({int(self.greedy[state]) + self.action_start}) is a random guess. "
-            f"{int(np.count_nonzero(~self.visited))} of {self.n_states} states are unvisited (model.visited); "
-            "train longer, or randomise the starts (sb3_mc.ExploringStarts) so that every state the env can be in "
-            "is visited",
-            UserWarning,
-            stacklevel=4,
+            f"training never visited: its action ({int(self.greedy[state]) + self.action_start}) is a random guess "
+            "(harmless if episodes end on entering it, or the env is never in it). "
+            f"{int(np.count_nonzero(~self.visited))} of {self.n_states} states are unvisited (model.visited; terminal "
+            "states and states the env never reaches count too); train longer, or randomise the starts "
+            "(sb3_mc.ExploringStarts) so that every state the env can be in is visited",
         )
 
     def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:

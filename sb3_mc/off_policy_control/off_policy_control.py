@@ -156,6 +156,11 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         if isinstance(getattr(self, "policy", None), TabularPolicy):
             self.policy.epsilon = self._predict_epsilon()
 
+    def _sync_exploration(self) -> None:
+        if isinstance(self.behaviour, str) and self.behaviour == "epsilon_greedy":
+            self.exploration_rate = self._epsilon_at(getattr(self, "_current_progress_remaining", 1.0))
+        self.policy.epsilon = self._predict_epsilon()
+
     def _behaviour_name(self) -> str:
         return repr(self.behaviour) if isinstance(self.behaviour, str) else "<array>"
 
