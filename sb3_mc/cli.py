@@ -35,6 +35,7 @@ from sb3_mc.cli_common import (
     positive_int,
     run_command,
     seed,
+    show_warnings_as_lines,
 )
 from sb3_mc.common.exploring_starts import is_grid_world_id
 from sb3_mc.compare.cli import add_parser as add_compare_parser
@@ -187,6 +188,11 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
             return value_iteration(_dp_model(env, StateIndexer(env.observation_space)), gamma=gamma).policy
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
+    candidates = [spec] if spec.endswith(".zip") else [spec, f"{spec}.zip"]
+    if not any(Path(candidate).exists() for candidate in candidates):
+        raise CliError(
+            f"--policy {spec}: not 'optimal', 'random' or a saved model file (no file {' nor '.join(candidates)})"
+        )
     model, _, _ = load_model(spec, gym_packages)
     if not hasattr(model, "greedy_policy"):
         raise CliError(
@@ -219,7 +225,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     model.env_id, model.env_kwargs, model.gym_packages = args.env, env_kwargs, gym_packages
     if log_dir is not None:
         model.set_logger(training_logger(log_dir, tensorboard, args.verbose, type(model).__name__))
-    print(f"training {type(model).__name__} on {args.env} ({args.n_envs} envs) for {args.timesteps:,} steps")
+    envs_text = f"{args.n_envs} env" + ("s" if args.n_envs != 1 else "")
+    print(f"training {type(model).__name__} on {args.env} ({envs_text}) for {args.timesteps:,} steps")
     interrupted = False
     try:
         model.learn(args.timesteps, progress_bar=not args.no_progress, log_interval=args.log_interval)
@@ -230,14 +237,23 @@ def cmd_train(args: argparse.Namespace) -> int:
     _keep_results(model, save, log_dir, interrupted)
     if interrupted:
         return 130
-    print(f"{model.num_timesteps:,} steps, {model._episode_num:,} episodes\n")
+    print(f"{model.num_timesteps:,} steps, {_episodes(model)}\n")
     print(describe(model, env, optimum(env, float(model.gamma))))
     return 0
 
 
+def _episodes(model: Any) -> str:
+    """The episodes of a fresh model's training: those that ended, and those sb3-mc cut because the policy looped."""
+    text = f"{model._episode_num:,} episodes"
+    cut = model._episodes_seen - model._episode_num
+    if cut > 0 and model._episode_cut is not None:
+        text += f" (and {cut:,} cut at {model._episode_cut:,} steps: the env has no time limit and the policy looped)"
+    return text
+
+
 def _keep_results(model: Any, save: Path | None, log_dir: Path | None, interrupted: bool) -> None:
     """Save the model and the training log (atomically), and say where; after Ctrl-C say what was kept."""
-    stopped = f"interrupted after {model.num_timesteps:,} steps ({model._episode_num:,} episodes)"
+    stopped = f"interrupted after {model.num_timesteps:,} steps ({_episodes(model)})"
     if save is not None:
         model.save(save)
         print(f"saved to {save}" + (f" ({stopped}: what was learnt so far)" if interrupted else ""))
@@ -633,9 +649,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
     if cut[0]:
+        limit = getattr(env.spec, "max_episode_steps", None)
+        steps = f" of {limit} steps" if limit else ""
+        why = (
+            "the policy never reaches the end from where the env starts"
+            if cut[0] == args.episodes
+            else "the mean is of returns cut short, so it can lie below the policy's exact value that `sb3-mc show` "
+            "gives (computed without a time limit)"
+        )
         print(
-            f"{cut[0]} of {args.episodes} episodes were cut by the env's time limit before they ended (their returns "
-            "are those of the steps until then): the policy does not always reach the end from where the env starts"
+            f"{cut[0]} of {args.episodes} episodes were cut by the time limit{steps} before they ended (their "
+            f"returns are those of the steps until then): {why}"
         )
     unvisited = recorder.unvisited_line()
     if unvisited:
@@ -714,6 +738,8 @@ def main(argv: list[str] | None = None) -> int:
     """`sb3-mc`: parse the command line and run the command; bad input is one line on stderr and exit code 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if argv is None:  # run as a command (not called from Python): a warning is a line, not a source listing
+        show_warnings_as_lines(f"sb3-mc {args.command or ''}".rstrip())
     if args.command is None:
         print(
             "sb3-mc: error: a command is needed: train, show, evaluate or compare (see sb3-mc --help)", file=sys.stderr

@@ -15,6 +15,7 @@ import os
 import sys
 import tempfile
 import tracemalloc
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -45,6 +46,7 @@ __all__ = [
     "positive_int",
     "run_command",
     "seed",
+    "show_warnings_as_lines",
 ]
 
 INSTALL_HINT = "install it, or put its folder on PYTHONPATH"
@@ -88,6 +90,8 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         hint = f" (see {self.prog} --help)" if message.startswith("unrecognized arguments") else ""
+        if "arguments are required: path" in message and "--gym-packages" in self._option_string_actions:
+            hint = " (if it was given after --gym-packages, which takes every word after it, put the path first)"
         self.exit(2, f"{self.prog}: error: {_one_line(message)}{hint}\n")
 
 
@@ -364,12 +368,33 @@ def run_command(args: argparse.Namespace) -> int:
     except MemoryError:
         _report(args.command, "out of memory; ask for less (fewer envs, a smaller env)")
         return 1
+    except BrokenPipeError:
+        _quiet_stdout()  # the reader went away (`sb3-mc show m | head`): stop without a word, as Unix tools do
+        return 1
     except (ImportError, OSError) as error:
         _report(args.command, error)
         return 1
     except KeyboardInterrupt:
         print(f"sb3-mc {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def show_warnings_as_lines(prog: str) -> None:
+    """Print each warning as `prog: warning: message` on stderr, without Python's file name and source line."""
+
+    def show(message: Warning | str, category: type[Warning], *_args: Any, **_kwargs: Any) -> None:
+        print(f"{prog}: warning: {_one_line(message)}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush does not hit the closed pipe again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # stdout is no real file (captured, or already closed)
+        pass
 
 
 def _report(command: str, error: BaseException | str) -> None:

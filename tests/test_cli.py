@@ -365,7 +365,24 @@ def test_evaluate_says_when_episodes_were_cut_by_the_time_limit(tmp_path, capsys
     capsys.readouterr()
     assert main(["evaluate", str(path), "--episodes", "3"]) == 0
     out = capsys.readouterr().out
-    assert "3 of 3 episodes were cut by the env's time limit before they ended" in out
+    assert re.search(r"3 of 3 episodes were cut by the time limit of \d+ steps before they ended", out)
+    assert "the policy never reaches the end" in out
+
+
+def test_evaluate_of_an_optimal_policy_cut_at_times_points_to_the_limit(tmp_path, capsys):
+    # FrozenLake's optimal policy is slow (it walks into walls to stay off the holes): about one episode in ten
+    # meets the 100-step limit. The mean is then below the exact value `show` prints, and evaluate says why.
+    path = tmp_path / "lake"
+    assert main(["train", "--env", "FrozenLake-v1", "--timesteps", "2000", "--no-progress", "--save", str(path)]) == 0
+    model = MonteCarloControl.load(path)
+    model.policy.greedy[:] = value_iteration(gym.make("FrozenLake-v1"), gamma=1.0).policy
+    model.save(path)
+    capsys.readouterr()
+    assert main(["evaluate", str(path), "--episodes", "300"]) == 0
+    out = capsys.readouterr().out
+    cut = re.search(r"(\d+) of 300 episodes were cut by the time limit of 100 steps", out)
+    assert cut and 0 < int(cut.group(1)) < 300
+    assert "below the policy's exact value that `sb3-mc show` gives (computed without a time limit)" in out
 
 
 @pytest.mark.parametrize(("cols", "policy_printed"), [(30, True), (60, False)])
@@ -448,3 +465,25 @@ def test_the_blackjack_chart_marks_hands_never_visited(tmp_path, capsys):
             assert [mark == "?" for mark in marks] == expected
     assert any("?" in row for row in usable + plain) and any("S" in row or "H" in row for row in usable + plain)
     assert re.search(r"\d+ of 280 states were never visited in training", out)
+
+
+def test_show_into_a_closed_pipe_stops_without_an_error(trained):
+    # `sb3-mc show model | head -1`: the reader goes away before show writes; no "Broken pipe" error line.
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sb3_mc", "show", trained], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    process.stdout.close()
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 1 and err == b""
+
+
+def test_a_warning_of_the_command_is_one_line_and_cut_episodes_are_counted(tmp_path):
+    result = run_cli("train", "--env", "CliffWalking-v1", "--timesteps", "5000", "--no-progress", "--seed", "0")
+    assert result.returncode == 0, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("sb3-mc train: warning: MonteCarloControl: an episode has run 100")
+    assert "--env-kwargs '{\"max_episode_steps\": N}'" in lines[0]  # what a command-line user can do
+    assert re.search(
+        r"5,000 steps, [\d,]+ episodes \(and [\d,]+ cut at 100 steps: the env has no time limit", result.stdout
+    )
+    assert "(1 env)" in result.stdout

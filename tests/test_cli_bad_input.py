@@ -67,7 +67,14 @@ ROWS: list[tuple[str, str]] = [
     (f"{GRID} --algo mc-prediction --epsilon 0.1", "--epsilon is for --algo mc"),
     (f"{GRID} --policy random", "--policy is for --algo mc-prediction"),
     # ---------------------------------------------------------------------------------- train: the evaluated policy
-    (f"{GRID} --algo mc-prediction --policy missing.zip", "no such file: missing.zip"),
+    (
+        f"{GRID} --algo mc-prediction --policy missing.zip",
+        "not 'optimal', 'random' or a saved model file (no file missing.zip)",
+    ),
+    (
+        f"{GRID} --algo mc-prediction --policy Optimal",
+        "not 'optimal', 'random' or a saved model file (no file Optimal nor Optimal.zip)",
+    ),
     (f"{GRID} --algo mc-prediction --policy ppo.zip", "ppo.zip is not a saved sb3-mc model"),
     (f"{GRID} --algo mc-prediction --policy folder", "folder is a folder, not a saved model"),
     (f"{GRID} --algo mc-prediction --policy prediction.zip", "a MonteCarloControl model is needed"),
@@ -118,6 +125,7 @@ ROWS: list[tuple[str, str]] = [
     # ----------------------------------------------------------------------------------------------------- show
     ("show missing.zip", "no such file: missing.zip"),
     ("show missing", "no such file: missing (nor missing.zip)"),
+    ("show --gym-packages envs runs/mc_4x3", "required: path (if it was given after --gym-packages, which takes every"),
     ("show folder", "folder is a folder, not a saved model"),
     ("show notes.txt", "notes.txt is not a saved sb3-mc model"),
     ("show notzip.zip", "notzip.zip is not a saved sb3-mc model"),
