@@ -155,3 +155,18 @@ def test_without_rl_zoo_the_command_says_what_to_install():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 1 and len(lines) == 1 and INSTALL in lines[0], result.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--env", "GridWorld4x3-v1", "-n", "100"], "unknown env id 'GridWorld4x3-v1'"),
+        (["enjoy", "--env", "GridWorld4x3-v0", "-f", "no/such/runs"], "-f no/such/runs: it holds no mc runs"),
+    ],
+)
+def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, message):
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_mc.zoo", *argv], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr

@@ -20,8 +20,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
-from sb3_mc.cli_common import CliError, import_packages, merge_packages
+from sb3_mc.cli_common import CliError, check_env_id, import_packages, merge_packages
 from sb3_mc.common.env_ids import split_id
 from sb3_mc.zoo import defaults
 from sb3_mc.zoo.registry import ALGO, register
@@ -47,6 +48,7 @@ def _known_options(options: Sequence[str]) -> argparse.Namespace | None:
     parser.add_argument("--algo")
     parser.add_argument("--env")
     parser.add_argument("--gym-packages", nargs="+", default=[])
+    parser.add_argument("-f", "--folder")
     try:
         known, _ = parser.parse_known_args(list(options))
     except argparse.ArgumentError:
@@ -59,7 +61,8 @@ def zoo_arguments(command: str, options: Sequence[str]) -> list[str]:
 
     A default comes first so that the same option given on the command line, spelt in any way RL Zoo accepts, wins.
 
-    Imports the gym packages and the module of `--env MODULE:ID`; CliError (one line) if one cannot be imported.
+    Imports the gym packages and the module of `--env MODULE:ID`; CliError (one line) if one cannot be imported
+    or the env id is unknown (RL Zoo would stop with a traceback).
     """
     known = _known_options(options)
     prefix = ["--algo", ALGO]
@@ -68,11 +71,26 @@ def zoo_arguments(command: str, options: Sequence[str]) -> list[str]:
     if (known.algo or ALGO) == ALGO:
         prefix += ["--conf-file", DEFAULTS_FILE] if command == "train" else ["-f", TRAIN_FOLDER]
     import_packages(known.gym_packages)
+    if known.env:
+        check_env_id(known.env)
     module, name = split_id(known.env) if known.env else (None, known.env)
     if module is None:
         return [*prefix, *options]
     import_packages([module], origin=f"--env {known.env}")
     return [*prefix, *options, "--env", name, "--gym-packages", *merge_packages(known.gym_packages, [module])]
+
+
+def check_enjoy_folder(command: str, options: Sequence[str]) -> None:
+    """CliError (one line) when mc's enjoy is pointed at a folder without mc runs (RL Zoo would assert)."""
+    known = _known_options(options)
+    if command != "enjoy" or known is None or (known.algo or ALGO) != ALGO:
+        return
+    folder = Path(known.folder or TRAIN_FOLDER)
+    if not (folder / ALGO).is_dir():
+        raise CliError(
+            f"-f {folder}: it holds no {ALGO} runs (no folder {folder / ALGO}); train writes them there: "
+            f"{PROG} train --env ID -f {folder}"
+        )
 
 
 def _script(command: str) -> Callable[[], None]:
@@ -98,6 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         register()
         zoo_options = zoo_arguments(command, options)
+        check_enjoy_folder(command, options)
         script = _script(command)
     except CliError as error:
         print(f"{PROG} {command}: error: {error}", file=sys.stderr)
