@@ -185,7 +185,8 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
         from sb3_mc.dp import value_iteration
 
         try:
-            return value_iteration(_dp_model(env, StateIndexer(env.observation_space)), gamma=gamma).policy
+            optimum = value_iteration(_dp_model(env, StateIndexer(env.observation_space)), gamma=gamma).policy
+            return optimum + int(env.action_space.start)  # the evaluated policy holds the env's actions
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
     candidates = [spec] if spec.endswith(".zip") else [spec, f"{spec}.zip"]
@@ -512,9 +513,18 @@ def _describe_table(model: Any, env: gym.Env, states: np.ndarray, solution: Any)
     if _is_blackjack(model.indexer) and policy is not None:
         lines.append(text.blackjack_policy_text(policy, unknown))
         lines.append("")
+    first = int(model.action_space.start)  # shown as the env's actions, not 0-based indices
+    names = [str(first + a) for a in range(int(model.action_space.n))] if first else None
     lines.append(
         text.state_table(
-            model.indexer, values, policy, counts=_state_counts(model), max_rows=40, states=states, unknown=unknown
+            model.indexer,
+            values,
+            policy,
+            action_names=names,
+            counts=_state_counts(model),
+            max_rows=40,
+            states=states,
+            unknown=unknown,
         )
     )
     notes = []

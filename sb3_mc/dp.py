@@ -468,6 +468,33 @@ def greedy_policy(Q: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
     return np.argmax(optimal_actions(Q, tol), axis=1).astype(np.int64)
 
 
+def greedy_policy_that_ends(model: TabularModel, Q: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
+    """A greedy policy of ``Q`` whose ties are broken towards the end of the episode (for gamma = 1).
+
+    At gamma = 1 a zero-reward loop ties with the way out: in FrozenLake without slips, bumping into a wall has
+    the same optimal value as moving on, and the lowest-index tie (:func:`greedy_policy`) can then loop forever,
+    a policy worth 0 beside V* = 1. Here every state takes a near-best action (within ``tol``) that can lead, with
+    positive probability, nearer the end: rank 0 are the states with a near-best action that can terminate,
+    rank k + 1 those with one that can reach rank k. Such a policy ends with probability 1 wherever a near-best
+    way to the end exists, so its value is V* there. States without one keep the lowest-index tie.
+    """
+    Q = np.asarray(Q, dtype=np.float64)
+    tied = optimal_actions(Q, tol)
+    S, A = tied.shape
+    policy = np.argmax(tied, axis=1).astype(np.int64)
+    P = model.P_csr
+    ends = tied & (np.asarray(P.sum(axis=1)).reshape(S, A) < 1.0 - 1e-12)
+    ranked = ends.any(axis=1)
+    policy[ranked] = np.argmax(ends[ranked], axis=1)
+    frontier = ranked.copy()
+    while frontier.any():
+        nearer = tied & ((P @ frontier.astype(np.float64)).reshape(S, A) > 0.0) & ~ranked[:, None]
+        frontier = nearer.any(axis=1)
+        policy[frontier] = np.argmax(nearer[frontier], axis=1)
+        ranked |= frontier
+    return policy
+
+
 def _improved_policy(Q: np.ndarray, policy: np.ndarray | None) -> np.ndarray:
     """Policy iteration's improvement step: switch where the best action gains more than 1e-12 (relative).
 
@@ -531,7 +558,8 @@ def value_iteration(
     from its greedy policy (exact sparse solves; usually one round) gives the optimum to rounding, which replaces
     V when it is finite, within 1e-6 (relative) of V and a Bellman fixed point to ``tol``. So V is exact, not only
     within about ``tol`` times the horizon. ``Q`` is recomputed from the final ``V`` and the policy is
-    ``greedy_policy(Q)``.
+    ``greedy_policy(Q)``, at ``gamma == 1`` :func:`greedy_policy_that_ends` (a tie with a zero-reward loop would
+    otherwise be taken and never end).
 
     At ``gamma < 1``, when 200 sweeps have not converged (large worlds, gamma near 1, where plain sweeps would
     need thousands), the greedy policy is compared every 10 sweeps; once it is the same as 10 sweeps before,
@@ -580,7 +608,8 @@ def value_iteration(
         iterations += 1
     V = _polished(model, V, gamma, tol, known)
     Q = _backup(model, V, gamma)
-    return DPResult(V=V, Q=Q, policy=greedy_policy(Q), iterations=iterations)
+    policy = greedy_policy_that_ends(model, Q) if gamma == 1.0 else greedy_policy(Q)
+    return DPResult(V=V, Q=Q, policy=policy, iterations=iterations)
 
 
 # ------------------------------------------------------------------------------- exact policy evaluation

@@ -487,3 +487,22 @@ def test_a_warning_of_the_command_is_one_line_and_cut_episodes_are_counted(tmp_p
         r"5,000 steps, [\d,]+ episodes \(and [\d,]+ cut at 100 steps: the env has no time limit", result.stdout
     )
     assert "(1 env)" in result.stdout
+
+
+def test_an_env_whose_spaces_do_not_start_at_zero_trains_shows_and_predicts_its_optimum(tmp_path):
+    # OffsetWalk-v0: positions 10..14, actions 1 and 2, a model P in 0-based indices; the optimum walks right.
+    package = ["--env", "OffsetWalk-v0", "--gym-packages", "offset_env_package", "--no-progress", "--seed", "0"]
+    control = str(tmp_path / "walk")
+    trained = run_cli("train", *package, "--timesteps", "5000", "--epsilon", "0.1", "--save", control, env=FOREIGN_ENV)
+    assert trained.returncode == 0, trained.stderr
+    assert "value of this policy from the env's start: 1.0000 (optimal: 1.0000" in trained.stdout
+    shown = run_cli("show", control, env=FOREIGN_ENV)
+    assert shown.returncode == 0, shown.stderr
+    assert re.search(r"^12\s+2\s+1\.0000", shown.stdout, re.MULTILINE)  # action 2 (right), not its index 1
+    predicted = run_cli(
+        "train", *package, "--algo", "mc-prediction", "--policy", "optimal", "--timesteps", "5000", env=FOREIGN_ENV
+    )
+    assert predicted.returncode == 0, predicted.stderr
+    # The optimum walks right as the env's action 2 (not its index 1, which is action 1: left), and it ends: at
+    # gamma 1 walking left ties with right (both worth 1 in the end), and the lowest-index tie looped.
+    assert re.search(r"over the 2 visited states: mean 0\.0000, largest 0\.0000", predicted.stdout)

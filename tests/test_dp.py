@@ -425,3 +425,20 @@ def test_envs_without_a_model_here_say_where_to_find_one():
             value_iteration(venv)
     finally:
         venv.close()
+
+
+@pytest.mark.parametrize("kwargs", [{"is_slippery": False}, {"map_name": "8x8"}, {}])
+def test_the_policy_of_value_iteration_at_gamma_1_ends_where_the_optimum_does(kwargs):
+    # Without slips, bumping into a wall ties with moving on at gamma = 1 (both worth V* = 1): the lowest-index
+    # tie walked LEFT into the wall from the start, a policy worth 0.
+    env = gym.make("FrozenLake-v1", **kwargs)
+    result = value_iteration(env, gamma=1.0)
+    np.testing.assert_allclose(policy_evaluation(env, result.policy, gamma=1.0), result.V, atol=1e-9)
+    assert np.all(optimal_actions(result.Q)[np.arange(len(result.policy)), result.policy])  # still greedy
+    if kwargs == {"is_slippery": False}:
+        assert result.V[0] == 1.0 and policy_evaluation(env, greedy_policy(result.Q), gamma=1.0)[0] == 0.0
+
+
+def test_below_gamma_1_the_policy_of_value_iteration_is_the_lowest_index_tie():
+    result = value_iteration(gym.make("FrozenLake-v1", is_slippery=False), gamma=0.9)
+    np.testing.assert_array_equal(result.policy, greedy_policy(result.Q))

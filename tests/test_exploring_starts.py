@@ -301,3 +301,65 @@ def test_an_env_given_with_random_starts_keeps_them_outside_learn():
     model = MonteCarloControl("TabularPolicy", ExploringStarts(gym.make("FrozenLake-v1")), seed=0)
     model.learn(1_000)
     assert {int(model.get_env().reset()[0]) for _ in range(200)} == FROZEN_STARTS  # the user's own choice
+
+
+WALK_P = {
+    s: {
+        a: [(1.0, s, 0.0, True)]
+        if s in (0, 4)
+        else [(1.0, s + 2 * a - 1, float(s + 2 * a - 1 == 4), s + 2 * a - 1 in (0, 4))]
+        for a in (0, 1)
+    }
+    for s in range(5)
+}
+
+
+class WalkInS(gym.Env):
+    """A 5-state walk with a toy-text model, its state in `s`, started in the middle, and no initial_state_distrib."""
+
+    observation_space, action_space, P = gym.spaces.Discrete(5), gym.spaces.Discrete(2), WALK_P
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = 2
+        return 2, {}
+
+    def step(self, action):
+        _, self.s, reward, terminated = self.P[self.s][int(action)][0]
+        return self.s, reward, terminated, False, {}
+
+
+class WalkInPos(WalkInS):
+    """The same walk keeping its state in `pos`: setting `s` would not move it."""
+
+    def reset(self, *, seed=None, options=None):
+        gym.Env.reset(self, seed=seed)
+        self.pos = 2
+        return 2, {}
+
+    def step(self, action):
+        _, self.pos, reward, terminated = self.P[self.pos][int(action)][0]
+        return self.pos, reward, terminated, False, {}
+
+
+def test_a_model_env_without_initial_state_distrib_starts_from_where_its_reset_puts_it():
+    env = ExploringStarts(WalkInS())
+    assert env.start_states.tolist() == [1, 2, 3]  # reachable from its own start (2), not from state 0
+    assert set(sample_starts(env, 200)) == {1, 2, 3}
+    env.reset(options={"start": 3})
+    assert env.step(1)[:3] == (4, 1.0, True)  # the env really is where the wrapper put it
+
+
+@pytest.mark.parametrize(
+    ("env", "message"),
+    [
+        (WalkInPos(), r"does not keep its state in unwrapped.s .*set_state"),
+        (
+            gym.wrappers.TransformObservation(WalkInS(), lambda o: o + 10, gym.spaces.Discrete(5, start=10)),
+            r"observations Discrete\(5, start=10\) are not P's states 0..4",
+        ),
+    ],
+)
+def test_a_model_env_the_wrapper_cannot_place_is_refused(env, message):
+    with pytest.raises(ValueError, match=message):
+        ExploringStarts(env)

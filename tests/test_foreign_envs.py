@@ -108,14 +108,18 @@ def test_epsilon_soft_control_on_a_walk_with_rewards_only_at_the_ends():
     assert model._episode_num > 10_000  # the episodes end: no looping policy is left to the cut
 
 
-def test_an_env_that_cannot_be_randomised_is_reported_once():
-    with pytest.warns(UserWarning, match="without random starts") as made:
+def test_an_env_that_cannot_be_randomised_is_reported_once_when_its_starts_are_seen():
+    # The id cannot be given random starts here, but an env's own reset might randomise them: nothing is said at
+    # construction, and learning (which sees where episodes start) says it once.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
         model = MonteCarloControl("TabularPolicy", "19Walk-v0", seed=0)  # exploring_starts=True by default
-    assert sum("random starts" in str(w.message) for w in made) == 1
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
-        model.learn(5_000)
-    assert not [w for w in record if "exploring_starts=True" in str(w.message)]  # said once, at construction
+        model.learn(20_000)
+        model.learn(20_000)
+    messages = [str(w.message) for w in record if "exploring_starts=True" in str(w.message)]
+    assert len(messages) == 1 and "the same state" in messages[0] and "set_state" in messages[0]
 
 
 def test_fixed_starts_are_noticed_in_play():

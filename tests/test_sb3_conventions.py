@@ -218,6 +218,19 @@ def test_predict_refuses_what_is_no_observation(env_id, bad, message):
         prediction.predict(bad)
 
 
+def test_a_list_of_tuple_observations_is_a_batch_of_observations():
+    # Blackjack's observations are tuples of 3: a list of three hands must not be read as one column per hand.
+    model = MonteCarloControl("TabularPolicy", "Blackjack-v1", seed=0)
+    model.learn(20_000)
+    hands = [(20, 10, 0), (13, 2, 1), (16, 7, 0)]
+    one_by_one = [int(model.predict(hand, deterministic=True)[0]) for hand in hands]
+    assert model.predict(hands, deterministic=True)[0].tolist() == one_by_one
+    columns = tuple(np.array(column) for column in zip(*hands, strict=True))  # how a VecEnv hands them over
+    assert model.predict(columns, deterministic=True)[0].tolist() == one_by_one
+    with pytest.raises(ValueError, match="do not all fit"):
+        model.predict([(20, 10, 0), (13, 2)])
+
+
 def test_predict_hands_the_state_back():
     model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
     state = (np.zeros(3),)

@@ -26,6 +26,7 @@ import numpy as np
 
 from envs.memory import check_fits
 from sb3_mc.common.tabular_spaces import StateIndexer
+from sb3_mc.common.user_warnings import warn
 
 __all__ = [
     "PROBABILITY_TOLERANCE",
@@ -297,13 +298,31 @@ class ImportanceRatios:
 
 
 # ------------------------------------------------------------------------------------------ conversion
-def _action_table(actions: Any, n_states: int, n_actions: int, start: int, what: str) -> np.ndarray:
-    """One-hot probabilities of an array of actions (env values), checked against the action space."""
+def check_action_array(actions: Any, n_states: int, n_actions: int, start: int, what: str) -> np.ndarray:
+    """An array of one action per state, as the env's action values (`start`..): checked, as int64.
+
+    With an action space that does not start at 0, `greedy_policy` and sb3_mc.dp's policies (0-based indices)
+    differ from env actions by `start`; an array valid both ways is read as env actions, with a warning.
+    """
     table = np.asarray(actions)
     if table.shape != (n_states,):
-        raise ValueError(f"{what} as actions must hold one action per state, shape ({n_states},), got {table.shape}")
-    if table.dtype.kind not in "iu" or table.min() < start or table.max() >= start + n_actions:
-        raise ValueError(f"{what} as actions must hold integer actions in {start}..{start + n_actions - 1}")
+        raise ValueError(f"{what} must hold one action per state, shape ({n_states},), got {table.shape}")
+    last = start + n_actions - 1
+    indices = f" (greedy_policy and sb3_mc.dp's policies are 0-based indices: add the start, {start})" if start else ""
+    if table.dtype.kind not in "iu" or table.min() < start or table.max() > last:
+        raise ValueError(f"{what} must hold integer actions of the env, {start}..{last}{indices}")
+    if start and table.min() >= 0 and table.max() <= n_actions - 1:
+        warn(
+            f"{what} is read as the env's actions ({start}..{last}); its values are valid 0-based action indices "
+            f"too (those of greedy_policy and sb3_mc.dp), which would be off by {start}: if it holds indices, add "
+            f"{start}"
+        )
+    return table.astype(np.int64)
+
+
+def _action_table(actions: Any, n_states: int, n_actions: int, start: int, what: str) -> np.ndarray:
+    """One-hot probabilities of an array of actions (env values), checked against the action space."""
+    table = check_action_array(actions, n_states, n_actions, start, f"{what} as actions")
     one_hot = np.zeros((n_states, n_actions))
     one_hot[np.arange(n_states), table.astype(np.int64) - start] = 1.0
     return one_hot

@@ -74,6 +74,41 @@ def _blackjack_cards(total: int, ace: int) -> list[int]:
     return [10, 9, 2]
 
 
+def _initial_distribution(env: gym.Env) -> np.ndarray:
+    """Where an env with a model `P` starts, checking that it keeps its state as toy-text envs do.
+
+    Gymnasium's toy-text envs give `initial_state_distrib`, sb3-mc's grid worlds their layout's start; any
+    other such env is reset once here, and must then be in `unwrapped.s` with observations 0..n-1 (the
+    indices of `P`), since that is where the wrapper puts it. ValueError otherwise: setting `s` would not
+    move it, and every episode would silently start where the env left it.
+    """
+    base, space = env.unwrapped, env.observation_space
+    layout = getattr(base, "layout", None)
+    if layout is not None and hasattr(layout, "start_state"):
+        initial = np.zeros(space.n)
+        initial[layout.start_state] = 1.0
+        return initial
+    how = "pass set_state=(env, observation) -> None and start_states=[...]"
+    if int(space.start) != 0:
+        raise ValueError(
+            f"{base!r} has a model P, but its observations {space} are not P's states 0..{space.n - 1}: "
+            f"ExploringStarts cannot tell which state an observation is; {how}"
+        )
+    first, _ = env.reset()
+    state = getattr(base, "s", None)
+    if state is None or int(state) != int(first):
+        raise ValueError(
+            f"{base!r} has a model P but does not keep its state in unwrapped.s as toy-text envs do (after reset "
+            f"the observation is {first!r} and s is {state!r}): ExploringStarts cannot put it in a chosen state; "
+            f"{how}"
+        )
+    initial = getattr(base, "initial_state_distrib", None)
+    if initial is None:
+        initial = np.zeros(space.n)
+        initial[int(first)] = 1.0
+    return np.asarray(initial, dtype=np.float64)
+
+
 def _is_blackjack(base: gym.Env) -> bool:
     from gymnasium.envs.toy_text.blackjack import BlackjackEnv
 
@@ -112,12 +147,7 @@ class ExploringStarts(gym.Wrapper):
             default = blackjack_hands()
         elif hasattr(base, "P") and isinstance(env.observation_space, gym.spaces.Discrete):
             self.kind = "toy_text"
-            initial = getattr(base, "initial_state_distrib", None)
-            if initial is None:
-                layout = getattr(base, "layout", None)
-                initial = np.zeros(env.observation_space.n)
-                initial[layout.start_state if layout is not None else 0] = 1.0
-            default = _reachable_start_states(base.P, np.asarray(initial)).tolist()
+            default = _reachable_start_states(base.P, _initial_distribution(env)).tolist()
         else:
             raise ValueError(
                 f"ExploringStarts does not know how to put {base!r} in a chosen state; it supports {SUPPORTED_ENVS}. "
@@ -205,10 +235,14 @@ class ExploringStarts(gym.Wrapper):
         return base._get_obs()
 
 
-def make_env(env_id: str, exploring_starts: bool = False, *, epsilon_ok: bool = True, **kwargs: Any) -> gym.Env:
-    """`gym.make(env_id, **kwargs)`, with random start states when `exploring_starts` (see below)."""
+def make_env(env_id: str, exploring_starts: bool = False, **kwargs: Any) -> gym.Env:
+    """`gym.make(env_id, **kwargs)`, with random start states when `exploring_starts` (see below), for a model.
+
+    An env that cannot be given random starts here is made as it is, without a warning: the model learning on it
+    finds out whether its own reset randomises the start (many envs do) and warns only if it does not.
+    """
     if exploring_starts:
-        return make_with_exploring_starts(env_id, epsilon_ok=epsilon_ok, **kwargs)
+        return make_with_exploring_starts(env_id, warn=False, **kwargs)
     return gym.make(env_id, **kwargs)
 
 
@@ -220,7 +254,7 @@ def is_grid_world_id(env_id: str) -> bool:
     return isinstance(entry, str) and entry.startswith("envs.grid_world")
 
 
-def make_with_exploring_starts(env_id: str, warn: bool = True, *, epsilon_ok: bool = True, **kwargs: Any) -> gym.Env:
+def make_with_exploring_starts(env_id: str, warn: bool = True, **kwargs: Any) -> gym.Env:
     """`gym.make(env_id)` with random starts: the grid worlds' own `exploring_starts=True`, else the wrapper.
 
     An env the wrapper cannot put in a chosen state is returned as made, with a warning (unless `warn` is
@@ -242,7 +276,6 @@ def make_with_exploring_starts(env_id: str, warn: bool = True, *, epsilon_ok: bo
                     None,
                     f"{env_id} is made without random starts (sb3_mc.ExploringStarts cannot put it in a chosen "
                     "state by itself)",
-                    epsilon_ok,
                 )
             )
         return env

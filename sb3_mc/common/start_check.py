@@ -45,23 +45,24 @@ def env_randomizes_starts(env: Any) -> bool | None:
     return None
 
 
-def fixed_start_message(algorithm: str | None, where: str, epsilon_ok: bool = True) -> str:
-    """The warning for exploring starts that cannot happen; `epsilon_ok`: the algorithm has an epsilon to offer."""
+def fixed_start_message(algorithm: str | None, where: str, control: bool = True) -> str:
+    """The warning for exploring starts that cannot happen; `control`: the algorithm learns a policy and has an
+    epsilon to offer (prediction evaluates a given policy and has none)."""
     who = f"{algorithm}: " if algorithm else ""
-    other = "; or set epsilon > 0 (every action of every episode explores)" if epsilon_ok else ""
+    learnt = "the values (and the greedy actions)" if control else "the values"
+    other = "; or set epsilon > 0 (every action of every episode explores)" if control else ""
     return (
-        f"{who}exploring_starts=True, but {where}: only the first action of each episode is explored, so the values "
-        "(and the greedy actions) of states off the policy's path are never learnt. To randomise the starts, "
-        f"{HOW_TO_RANDOMISE}{other}."
+        f"{who}exploring_starts=True, but {where}: only the first action of each episode is explored, so {learnt} "
+        f"of states off the policy's path are never learnt. To randomise the starts, {HOW_TO_RANDOMISE}{other}."
     )
 
 
 class StartWatch:
     """Collects the start states of the first episodes and warns once if they are all the same state."""
 
-    def __init__(self, algorithm: str, watched: int = WATCHED_STARTS, epsilon_ok: bool = True) -> None:
+    def __init__(self, algorithm: str, watched: int = WATCHED_STARTS, control: bool = True) -> None:
         self.algorithm = algorithm
-        self.epsilon_ok = epsilon_ok
+        self.control = control
         self.watched = watched
         self.first: int | None = None
         self.seen = 0
@@ -84,6 +85,6 @@ class StartWatch:
                     self.algorithm,
                     f"the first {self.seen} episodes all started in the same state (index {self.first}): the env "
                     "does not randomise its start",
-                    self.epsilon_ok,
+                    self.control,
                 ),
             )

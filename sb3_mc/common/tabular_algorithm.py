@@ -36,7 +36,6 @@ from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.exploring_starts import (
     make_env,
     random_starts_while_learning,
-    starts_are_random,
     starts_only_while_learning,
 )
 from sb3_mc.common.hyperparameters import (
@@ -261,10 +260,8 @@ class TabularMonteCarlo(BaseAlgorithm):
                 "env=None is only for loading (with _init_setup_model=False, as load() does): pass an env, an env "
                 "id or a VecEnv"
             )
-        starts_reported = False
         if isinstance(env, str):
-            env = make_env(qualified_id(env), exploring_starts=exploring_starts, epsilon_ok=self._offers_epsilon())
-            starts_reported = bool(exploring_starts) and not starts_are_random(env)  # make_env has warned
+            env = make_env(qualified_id(env), exploring_starts=exploring_starts)
             env = starts_only_while_learning(env)
         _check_env_spaces(env)
         if isinstance(env, gym.Env):
@@ -296,7 +293,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._nonfinite_warned = False
         self._poisoned: np.ndarray | None = None
         self._start_watch: StartWatch | None = None
-        self._starts_checked = starts_reported
+        self._starts_checked = False
 
     @classmethod
     def _offers_epsilon(cls) -> bool:
@@ -466,9 +463,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         except Exception:  # an unreadable file is reported by load() itself
             data = None
         exploring = bool(data and data.get("exploring_starts"))
-        return starts_only_while_learning(
-            make_env(env_id, exploring_starts=exploring, epsilon_ok=cls._offers_epsilon())
-        )
+        return starts_only_while_learning(make_env(env_id, exploring_starts=exploring))
 
     def predict(
         self,
@@ -502,7 +497,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         says = env_randomizes_starts(self.env)
         if says is None:
             if self._start_watch is None:
-                self._start_watch = StartWatch(type(self).__name__, epsilon_ok=self._offers_epsilon())
+                self._start_watch = StartWatch(type(self).__name__, control=self._offers_epsilon())
             return
         self._starts_checked = True
         if says is False:

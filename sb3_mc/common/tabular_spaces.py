@@ -128,8 +128,13 @@ class StateIndexer:
             else:
                 raise ValueError(f"observation of shape {arr.shape} does not fit {self.space}")
         else:
+            rows = isinstance(obs, list) and bool(obs) and all(isinstance(o, (tuple, list)) for o in obs)
             if isinstance(obs, np.ndarray) and obs.ndim == 2:
                 vectorized, parts = True, obs
+            elif rows:  # a list of observations, as a 2-D array is (a tuple of arrays is one array per component)
+                if any(len(o) != len(self.sizes) for o in obs):
+                    raise ValueError(f"observations {obs!r} do not all fit {self.space}")
+                vectorized, parts = True, np.asarray(obs)
             elif isinstance(obs, (tuple, list)) and len(obs) == len(self.sizes):
                 arrays = [np.asarray(p) for p in obs]
                 vectorized = any(a.ndim >= 1 for a in arrays)

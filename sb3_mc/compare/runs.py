@@ -282,9 +282,10 @@ def start_distribution(env: gym.Env, n_states: int) -> np.ndarray:
         dist = np.asarray(initial, dtype=np.float64).reshape(-1)
         return dist / dist.sum()
     dist = np.zeros(n_states)
+    first = int(getattr(env.observation_space, "start", 0))  # Discrete(n, start=k): state index = observation - k
     for seed in range(100):
         obs, _ = env.reset(seed=seed)
-        dist[int(obs)] += 1.0
+        dist[int(obs) - first] += 1.0
     return dist / dist.sum()
 
 

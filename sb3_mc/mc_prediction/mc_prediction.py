@@ -14,7 +14,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_mc.common.averaging import accumulate
-from sb3_mc.common.behaviour import ActionProbabilities, ImportanceRatios, action_probabilities
+from sb3_mc.common.behaviour import ActionProbabilities, ImportanceRatios, action_probabilities, check_action_array
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.hyperparameters import HyperparameterError, check_averaging, check_flag
 from sb3_mc.common.importance_sampling import ESTIMATORS, WEIGHTED_ESTIMATORS, importance_samples, weighted_average
@@ -206,13 +206,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
         table = np.asarray(target)
         if table.ndim == 2:
             return None  # action probabilities: checked by `action_probabilities`
-        n_states = self.n_states
         n, start = int(self.action_space.n), int(self.action_space.start)
-        if table.shape != (n_states,):
-            raise ValueError(f"the policy array must hold one action per state, shape ({n_states},), got {table.shape}")
-        if table.dtype.kind not in "iu" or table.min() < start or table.max() >= start + n:
-            raise ValueError(f"the policy array must hold integer actions in {start}..{start + n - 1}")
-        return table.astype(np.int64)
+        return check_action_array(table, self.n_states, n, start, "the policy array")
 
     def _setup_model(self) -> None:
         self.off_policy = bool(self.off_policy) or self.behaviour_policy is not None
