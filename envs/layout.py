@@ -242,6 +242,36 @@ class GridLayout:
 
         self.move = self._moves(kind.reshape(rows, cols)).reshape(n, 4)
         self.alias_keep, self.alias_to = _alias_tables(self.transition)
+        self._check_a_terminal_is_reachable()
+
+    def _check_a_terminal_is_reachable(self) -> None:
+        """A world whose start cannot reach a terminal is broken: every episode would run to the time limit."""
+        ending = "every episode would run to the time limit"
+        if not self.terminals:
+            raise ValueError(f"the world has no terminal cell, so {ending}; give terminals=[(row, col, reward), ...]")
+        directions = np.flatnonzero(self.transition.sum(axis=0) > 0)  # the moves that can happen
+        if directions.size == 4:  # the cells joined to the start through non-obstacles (the first terminal ends it)
+            from scipy import ndimage
+
+            labels, _ = ndimage.label((self.kind != OBSTACLE).reshape(self.rows, self.cols))
+            labels = labels.reshape(-1)
+            if self.is_terminal[labels == labels[self.start_state]].any():
+                return
+            frontier = np.array([], dtype=np.int64)
+        else:  # some moves never happen: reachability is directed, so walk it
+            frontier = np.array([self.start_state])
+        seen = np.zeros(self.n_states, dtype=bool)
+        seen[self.start_state] = True
+        while frontier.size:
+            if self.is_terminal[frontier].any():
+                return
+            reached = self.move[frontier][:, directions].reshape(-1)
+            frontier = np.unique(reached[~seen[reached]])
+            seen[frontier] = True
+        raise ValueError(
+            f"no terminal can be reached from the start {self.start} (obstacles or the grid's edge wall it in), so "
+            f"{ending}"
+        )
 
     @staticmethod
     def _moves(kind: np.ndarray) -> np.ndarray:

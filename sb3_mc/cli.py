@@ -378,12 +378,20 @@ def learned_policy_and_values(model: Any) -> tuple[np.ndarray | None, np.ndarray
 
 
 def optimum(env: gym.Env, gamma: float):
-    """The dynamic-programming solution, or None for an env without a model."""
+    """The dynamic-programming solution, or None for an env without a model, or one DP cannot solve (said on
+    stderr: the printout then has no optimum beside the learned values, and the user should know why)."""
     from sb3_mc.dp import value_iteration
 
     try:
         return value_iteration(env, gamma=gamma)
-    except (ValueError, RuntimeError):
+    except ValueError:
+        return None
+    except RuntimeError as error:
+        print(
+            f"note: no exact optimum to compare with: {error_text(error)} (at gamma=1 a state from which no terminal "
+            "can be reached makes the optimal values unbounded or undefined; --gamma below 1 always has one)",
+            file=sys.stderr,
+        )
         return None
 
 
@@ -658,18 +666,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         recorder, env, n_eval_episodes=args.episodes, deterministic=deterministic, warn=False, callback=count_cut
     )
     print(f"{env_id}: mean return {mean:.4f} +/- {std:.4f} over {args.episodes} episodes")
+    gamma = float(getattr(model, "gamma", 1.0))
     if cut[0]:
         limit = getattr(env.spec, "max_episode_steps", None)
         steps = f" of {limit} steps" if limit else ""
-        why = (
-            "the policy never reaches the end from where the env starts"
-            if cut[0] == args.episodes
-            else "the mean is of returns cut short, so it can lie below the policy's exact value that `sb3-mc show` "
-            "gives (computed without a time limit)"
-        )
+        if cut[0] == args.episodes:
+            why = "the policy never reaches the end from where the env starts"
+        elif gamma == 1.0:
+            why = (
+                "the mean is of returns cut short, so it can lie below the policy's exact value that `sb3-mc show` "
+                "gives (computed without a time limit)"
+            )
+        else:
+            why = "the mean is of returns cut short"
         print(
             f"{cut[0]} of {args.episodes} episodes were cut by the time limit{steps} before they ended (their "
             f"returns are those of the steps until then): {why}"
+        )
+    if gamma < 1.0:
+        print(
+            f"(the mean is of undiscounted returns; the values `sb3-mc show` gives are discounted at gamma={gamma:g}, "
+            "so the two are not on the same scale)"
         )
     unvisited = recorder.unvisited_line()
     if unvisited:

@@ -506,3 +506,30 @@ def test_an_env_whose_spaces_do_not_start_at_zero_trains_shows_and_predicts_its_
     # The optimum walks right as the env's action 2 (not its index 1, which is action 1: left), and it ends: at
     # gamma 1 walking left ties with right (both worth 1 in the end), and the lowest-index tie looped.
     assert re.search(r"over the 2 visited states: mean 0\.0000, largest 0\.0000", predicted.stdout)
+
+
+def test_evaluate_of_a_discounted_model_says_its_mean_is_not_on_show_s_scale(tmp_path, capsys):
+    path = str(tmp_path / "discounted")
+    assert (
+        main(
+            [
+                "train",
+                "--env",
+                "GridWorld4x3-v0",
+                "--gamma",
+                "0.9",
+                "--timesteps",
+                "20000",
+                "--no-progress",
+                "--seed",
+                "0",
+                "--save",
+                path,
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["evaluate", path, "--episodes", "20"]) == 0
+    out = capsys.readouterr().out
+    assert "the mean is of undiscounted returns; the values `sb3-mc show` gives are discounted at gamma=0.9" in out

@@ -189,6 +189,8 @@ ROWS: list[tuple[str, str]] = [
     (f"{CMP} --out c30 --config many_envs.yaml --algos ppo", "config ppo.n_envs 1,000,000"),
     (f"{CMP} --out c31 --config schedule.yaml --algos dqn", "config dqn: its settings are refused"),
     (f"{CMP} --out c32 --config number_keys.yaml --algos ppo", "the keys of section 'ppo' must be names"),
+    (f"{CMP} --out c33 --config gamma_text.yaml", "config gamma must be a number in (0, 1], got '0.9'"),
+    (f"{CMP} --out c34 --config gamma_bool.yaml", "config gamma must be a number in (0, 1], got True"),
 ]
 
 # Rows that also run as real `python -m sb3_mc` commands (a fresh process each, stderr as a user sees it).
@@ -214,6 +216,8 @@ CONFIGS = {
     "many_envs.yaml": "ppo:\n  n_envs: 1000000\n",
     "schedule.yaml": "dqn:\n  learning_rate: lin_abc\n",
     "number_keys.yaml": "ppo:\n  1: 2\n",
+    "gamma_text.yaml": 'gamma: "0.9"\n',
+    "gamma_bool.yaml": "gamma: true\n",
 }
 
 RUNNER = r"""

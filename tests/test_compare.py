@@ -114,6 +114,11 @@ def test_metrics_of_the_optimal_and_of_a_near_optimal_policy():
     mean, std = evaluator.eval_returns(optimal)
     assert (mean, std) == evaluator.eval_returns(optimal)  # seeded: the same episodes at every checkpoint
     evaluator.close()
+    # --env-kwargs '{"exploring_starts": true}' trains from random cells, but evaluates from the start, as
+    # policy_value is computed: the same episodes as without it
+    random_cells = Evaluator(ENV, {"exploring_starts": True}, gamma=0.999, eval_episodes=10, eval_seed=0)
+    assert random_cells.eval_returns(optimal) == (mean, std)
+    random_cells.close()
 
     lake = Evaluator("FrozenLake-v1", {}, gamma=0.99, eval_episodes=5, eval_seed=0)
     assert set(lake.states.tolist()) == {0, 1, 2, 3, 4, 6, 8, 9, 10, 13, 14}  # no holes (5, 7, 11, 12), no goal

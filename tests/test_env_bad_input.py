@@ -46,6 +46,22 @@ GRID_WORLD_CASES = [
     *cases("rows", [2.0, True, "3", None, 0, -1, np.float64(3)]),
     *cases("cols", [4.0, False, "4", None, 0]),
     *cases("render_mode", ["video", 1, ["ansi"], "", "RGB_ARRAY"]),
+    pytest.param({"terminals": []}, "the world has no terminal cell", id="no terminal"),
+    pytest.param(
+        {"rows": 3, "cols": 3, "terminals": [(0, 2, 1.0)], "obstacles": [(1, 0), (2, 1)], "start": (2, 0)},
+        r"no terminal can be reached from the start \(2, 0\)",
+        id="start walled in",
+    ),
+    pytest.param(
+        {"rows": 2, "cols": 3, "terminals": [(0, 2, 1.0)], "obstacles": [(0, 1), (1, 1)]},
+        r"no terminal can be reached from the start \(1, 0\)",
+        id="terminal walled off",
+    ),
+    pytest.param(
+        {"transition": [[1, 0, 0, 0]] * 4},  # every command moves up: the +1 and -1 of column 3 are out of reach
+        r"no terminal can be reached from the start \(2, 0\)",
+        id="moves that never reach a terminal",
+    ),
 ]
 
 

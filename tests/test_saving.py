@@ -284,3 +284,12 @@ def test_set_env_into_another_world_with_the_same_spaces_warns_once_learnt():
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         model.set_env(gym.make("GridWorld-v0", rows=4, cols=3, terminals={(0, 2): 1.0}))  # the same as now
+
+
+def test_a_save_that_cannot_be_written_names_the_file_asked_for_and_load_checks_the_device(tmp_path):
+    model = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", seed=0)
+    with pytest.raises(OSError, match=r"No such file or directory: '/proc/sb3-mc-test\.zip'"):
+        model.save("/proc/sb3-mc-test")  # /proc takes no new files: the error is not about a temporary name
+    model.save(tmp_path / "mc")
+    with pytest.raises(ValueError, match="device must be 'cpu', 'auto' or another torch device, got 'bogus'"):
+        MonteCarloControl.load(tmp_path / "mc", device="bogus")

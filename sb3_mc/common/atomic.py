@@ -31,7 +31,10 @@ def atomic_path(path: str | os.PathLike, *, mode: int | None = None) -> Iterator
     target = Path(os.fspath(path))
     folder = target.parent
     folder.mkdir(parents=True, exist_ok=True)
-    handle, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    try:
+        handle, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    except OSError as error:  # named by the file asked for, not by the temporary one beside it
+        raise OSError(error.errno, error.strerror, str(target)) from error
     os.close(handle)
     temporary = Path(name)
     try:

@@ -404,6 +404,7 @@ class TabularMonteCarlo(BaseAlgorithm):
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
         """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
+        check_device(device)  # the tables live on the CPU, but a device that does not exist is a mistake
         saved_by, foreign_policy = _saved_by(path)
         if saved_by is not None and saved_by != cls.__name__:
             raise ValueError(f"{path} holds {_a(saved_by)}, not {_a(cls.__name__)}: load it with {saved_by}.load")

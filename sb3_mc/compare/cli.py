@@ -206,6 +206,8 @@ def load_config(path: str | None) -> dict[str, Any]:
 def check_config(config: dict[str, Any], algos: list[str]) -> float:
     """Validate the merged config (the parts the parent process can check); return gamma."""
     try:
+        if isinstance(config["gamma"], (bool, str)):
+            raise TypeError  # YAML's true, or a quoted "0.9": not a number
         gamma = float(config["gamma"])
     except (TypeError, ValueError):
         raise CliError(f"config gamma must be a number in (0, 1], got {config['gamma']!r}") from None

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import statistics
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -279,7 +280,8 @@ def _curve_arrays(runs: dict[int, list[dict[str, Any]]], metric) -> tuple[np.nda
 
 def _band(axis: Any, x: np.ndarray, values: np.ndarray, colour: str, label: str) -> None:
     """Mean over seeds (rows of `values`) as a line, min-max as a band."""
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # a checkpoint where no seed has a finite value is a gap in the line
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(values, axis=0)
         low, high = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
     axis.plot(x, mean, color=colour, marker="o", markersize=3, linewidth=1.6, label=label)

@@ -445,7 +445,9 @@ class Evaluator:
 
         from sb3_mc.common.time_limits import with_time_limit
 
-        env_id, kwargs = self.env_id, self.env_kwargs
+        env_id = self.env_id
+        # evaluated from the env's own start, as `policy_value` is: a grid world's random starts are for training
+        kwargs = {key: value for key, value in self.env_kwargs.items() if key != "exploring_starts"}
         n = min(self.eval_episodes, 8)
         return DummyVecEnv([lambda: Monitor(with_time_limit(gym.make(env_id, **kwargs))) for _ in range(n)])
 
