@@ -68,6 +68,8 @@ class NativeVecEnv(VecEnv):
         self._pending_seed: int | None = None
         self._n_actions = int(action_space.n)
         self._t_start = time.time()
+        #: False until the first `reset`: only then are the copies where an observation of them says
+        self.was_reset = False
         super().__init__(n_envs, observation_space, action_space)
 
     @classmethod
@@ -168,6 +170,7 @@ class NativeVecEnv(VecEnv):
         self._reset_options()
         self._reset_seeds()
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        self.was_reset = True
         return self._observations()
 
     # ------------------------------------------------------------------------------------------- stepping

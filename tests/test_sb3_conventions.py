@@ -262,6 +262,9 @@ def test_load_without_reset_goes_on_with_the_running_episode(tmp_path):
     assert loaded.visit_counts[0, 0] == 20 and loaded.q_table[0, 0] == pytest.approx(-2.625)
     reset = MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=True)
     assert reset._last_obs is None
+    # A fresh native VecEnv is not where the saved episodes were (a DummyVecEnv would refuse to step unreset)
+    with pytest.raises(ValueError, match=r"force_reset=False\) goes on .* this GridWorldVecEnv was never reset"):
+        MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=False)
 
 
 def test_set_env_without_reset_keeps_the_running_episodes():

@@ -449,6 +449,12 @@ class TabularMonteCarlo(BaseAlgorithm):
         running = self.__dict__.pop("_running_episodes", None)
         if running is None or self._last_obs is None or self.env is None:
             return
+        if getattr(self.env.unwrapped, "was_reset", True) is False:
+            raise ValueError(
+                f"load(..., force_reset=False) goes on with the saved running episodes in the env they ran in, but "
+                f"this {type(self.env.unwrapped).__name__} was never reset, so its copies are not where those episodes "
+                "were: pass that same env, or load with force_reset=True (the default) to start new episodes"
+            )
         if len(running["lengths"]) != self.env.num_envs:
             self._last_obs = None  # another number of envs: start afresh
             return
