@@ -533,3 +533,33 @@ def test_evaluate_of_a_discounted_model_says_its_mean_is_not_on_show_s_scale(tmp
     assert main(["evaluate", path, "--episodes", "20"]) == 0
     out = capsys.readouterr().out
     assert "the mean is of undiscounted returns; the values `sb3-mc show` gives are discounted at gamma=0.9" in out
+
+
+class EndlessReward(gym.Env):
+    """Staying in state 0 pays +1 a step and never ends (action 0); action 1 ends the episode: no finite optimum at
+    gamma 1, so dynamic programming has nothing to compare with."""
+
+    observation_space, action_space = gym.spaces.Discrete(2), gym.spaces.Discrete(2)
+    P = {
+        0: {0: [(1.0, 0, 1.0, False)], 1: [(1.0, 1, 0.0, True)]},
+        1: {0: [(1.0, 1, 0.0, True)], 1: [(1.0, 1, 0.0, True)]},
+    }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = 0
+        return 0, {}
+
+    def step(self, action):
+        _, self.s, reward, terminated = self.P[self.s][int(action)][0]
+        return self.s, reward, terminated, False, {}
+
+
+def test_train_says_why_there_is_no_optimum_beside_the_learned_values(tmp_path, capsys):
+    if "SB3MCEndlessReward-v0" not in gym.registry:
+        gym.register("SB3MCEndlessReward-v0", entry_point=EndlessReward, max_episode_steps=20)
+    args = ["train", "--env", "SB3MCEndlessReward-v0", "--timesteps", "200", "--no-progress", "--seed", "0"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "note: no exact optimum to compare with: RuntimeError: value iteration did not converge" in captured.err
+    assert "--gamma below 1 always has one" in captured.err and "optimal" not in captured.out
