@@ -162,6 +162,7 @@ def test_without_rl_zoo_the_command_says_what_to_install():
     [
         (["train", "--env", "GridWorld4x3-v1", "-n", "100"], "unknown env id 'GridWorld4x3-v1'"),
         (["enjoy", "--env", "GridWorld4x3-v0", "-f", "no/such/runs"], "-f no/such/runs: it holds no mc runs"),
+        (["train", "--env", "GridWorld4x3-v0", "-i", "no/such/model.zip"], "-i no/such/model.zip: no such saved"),
     ],
 )
 def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, message):
@@ -170,3 +171,16 @@ def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, messag
     )
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+
+
+def test_enjoy_of_a_run_that_is_not_there_lists_the_runs_that_are(tmp_path):
+    (tmp_path / "mc" / "GridWorld4x3-v0_1").mkdir(parents=True)
+    argv = ["enjoy", "--env", "GridWorld4x3-v0", "-f", str(tmp_path), "--exp-id", "9", "--no-render"]
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_mc.zoo", *argv], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert lines[0].endswith(
+        f"--exp-id 9: no run {tmp_path / 'mc' / 'GridWorld4x3-v0_9'}; the runs there: GridWorld4x3-v0_1"
+    )

@@ -49,6 +49,8 @@ def _known_options(options: Sequence[str]) -> argparse.Namespace | None:
     parser.add_argument("--env")
     parser.add_argument("--gym-packages", nargs="+", default=[])
     parser.add_argument("-f", "--folder")
+    parser.add_argument("--exp-id", type=int, default=0)
+    parser.add_argument("-i", "--trained-agent", default="")
     try:
         known, _ = parser.parse_known_args(list(options))
     except argparse.ArgumentError:
@@ -80,10 +82,16 @@ def zoo_arguments(command: str, options: Sequence[str]) -> list[str]:
     return [*prefix, *options, "--env", name, "--gym-packages", *merge_packages(known.gym_packages, [module])]
 
 
-def check_enjoy_folder(command: str, options: Sequence[str]) -> None:
-    """CliError (one line) when mc's enjoy is pointed at a folder without mc runs (RL Zoo would assert)."""
+def check_paths(command: str, options: Sequence[str]) -> None:
+    """CliError (one line) for a path RL Zoo would stop on with an assertion's traceback: mc's enjoy pointed at a
+    folder without mc runs or at a run (`--exp-id N`) that is not there, or train's `-i` that is no .zip file."""
     known = _known_options(options)
-    if command != "enjoy" or known is None or (known.algo or ALGO) != ALGO:
+    if known is None or (known.algo or ALGO) != ALGO:
+        return
+    if command == "train":
+        agent = known.trained_agent
+        if agent and not (agent.endswith(".zip") and Path(agent).is_file()):
+            raise CliError(f"-i {agent}: no such saved model (give the .zip file a run wrote, e.g. its best_model.zip)")
         return
     folder = Path(known.folder or TRAIN_FOLDER)
     if not (folder / ALGO).is_dir():
@@ -91,6 +99,11 @@ def check_enjoy_folder(command: str, options: Sequence[str]) -> None:
             f"-f {folder}: it holds no {ALGO} runs (no folder {folder / ALGO}); train writes them there: "
             f"{PROG} train --env ID -f {folder}"
         )
+    if known.env and known.exp_id > 0:
+        run = folder / ALGO / f"{split_id(known.env)[1]}_{known.exp_id}"
+        if not run.is_dir():
+            runs = sorted(p.name for p in (folder / ALGO).glob(f"{split_id(known.env)[1]}_*") if p.is_dir())
+            raise CliError(f"--exp-id {known.exp_id}: no run {run}; the runs there: {', '.join(runs) or 'none'}")
 
 
 def _script(command: str) -> Callable[[], None]:
@@ -116,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         register()
         zoo_options = zoo_arguments(command, options)
-        check_enjoy_folder(command, options)
+        check_paths(command, options)
         script = _script(command)
     except CliError as error:
         print(f"{PROG} {command}: error: {error}", file=sys.stderr)
