@@ -281,15 +281,22 @@ def make_with_exploring_starts(env_id: str, warn: bool = True, **kwargs: Any) ->
         return env
 
 
+def _layers(env: gym.Env) -> Iterator[gym.Env]:
+    """The env and each env it wraps, outermost first, the base env last."""
+    while isinstance(env, gym.Wrapper):
+        yield env
+        env = env.env
+    yield env
+
+
+def _exploring_starts_wrapper(env: gym.Env) -> ExploringStarts | None:
+    return next((layer for layer in _layers(env) if isinstance(layer, ExploringStarts)), None)
+
+
 def starts_are_random(env: Any) -> bool:
     """Whether an env made here starts in random states (wrapped, or a grid world with exploring starts)."""
     if isinstance(env, gym.Env):
-        wrapped = env
-        while isinstance(wrapped, gym.Wrapper):
-            if isinstance(wrapped, ExploringStarts):
-                return True
-            wrapped = wrapped.env
-        return bool(getattr(env.unwrapped, "exploring_starts", False))
+        return _exploring_starts_wrapper(env) is not None or bool(getattr(env.unwrapped, "exploring_starts", False))
     return False
 
 
@@ -325,19 +332,17 @@ def _set_marked(env: Any, on: bool) -> None:
 
     while isinstance(env, VecEnvWrapper):
         env = env.venv
-    for layer in env.envs if isinstance(env, DummyVecEnv) else [env]:
-        while isinstance(layer, gym.Env):
-            if vars(layer).get(_LEARNING_ONLY):
-                _switch(layer, on)
-                break
-            layer = layer.env if isinstance(layer, gym.Wrapper) else None
+    for outer in env.envs if isinstance(env, DummyVecEnv) else [env]:
+        if not isinstance(outer, gym.Env):
+            continue
+        marked = next((layer for layer in _layers(outer) if vars(layer).get(_LEARNING_ONLY)), None)
+        if marked is not None:
+            _switch(marked, on)
 
 
 def _switch(env: gym.Env, on: bool) -> None:
-    wrapped = env
-    while isinstance(wrapped, gym.Wrapper):
-        if isinstance(wrapped, ExploringStarts):
-            wrapped.active = on
-            return
-        wrapped = wrapped.env
-    env.unwrapped.exploring_starts = on
+    wrapper = _exploring_starts_wrapper(env)
+    if wrapper is not None:
+        wrapper.active = on
+    else:
+        env.unwrapped.exploring_starts = on
