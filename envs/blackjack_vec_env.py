@@ -18,18 +18,18 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from envs.checks import check_flag, check_seed, is_integer
-from envs.copy_view import CopyView
-from envs.native_vec_env import NativeVecEnv
-from envs.running_info import RUNNING_INFO
-from sb3_mc.blackjack_model import (
+from envs.blackjack_model import (
     N_STATES,
     OBSERVATION_SPACE,
     blackjack_model,
     initial_distribution,
     reachable_states,
-    state_index,
+    state_indices,
 )
+from envs.checks import check_flag, check_seed, is_integer
+from envs.copy_view import CopyView
+from envs.native_vec_env import NativeVecEnv
+from envs.running_info import RUNNING_INFO
 
 Observation = tuple[int, int, int]
 
@@ -104,7 +104,7 @@ class BlackjackVecEnv(NativeVecEnv):
     ``info["episode"] = {"r", "l", "t"}``, so SB3's episode statistics work without a VecMonitor.
 
     Start states: Gymnasium's own deal (two cards each) by default; ``exploring_starts=True`` picks one of
-    the 280 observations an agent can face uniformly (``sb3_mc.blackjack_model.reachable_states()``);
+    the 280 observations an agent can face uniformly (``envs.blackjack_model.reachable_states()``);
     ``start_states=[...]`` picks uniformly among the given observations (a repeated one counts twice), e.g.
     Example 5.3's sums 12-21 or the single Figure 5.3 state ``[(13, 2, 1)]``. The dealer's hidden card is
     always drawn from the deck. ``set_options({"start": (13, 2, 1)})`` fixes the start of the next
@@ -152,7 +152,8 @@ class BlackjackVecEnv(NativeVecEnv):
         if pool is None:
             self._start_distribution = initial_distribution()
         else:
-            self._start_distribution = np.bincount([state_index(*obs) for obs in pool], minlength=N_STATES) / len(pool)
+            indices = state_indices(*zip(*pool, strict=True))
+            self._start_distribution = np.bincount(indices, minlength=N_STATES) / len(pool)
         self._start_distribution.setflags(write=False)
         super().__init__(n_envs, OBSERVATION_SPACE, spaces.Discrete(2), seed)
         n = self.num_envs
@@ -181,7 +182,7 @@ class BlackjackVecEnv(NativeVecEnv):
     # ------------------------------------------------------------------------------------ the model
     @property
     def P(self) -> dict:
-        """The exact toy-text model `P[s][a]` of these rules (`sb3_mc.blackjack_model.blackjack_model()`)."""
+        """The exact toy-text model `P[s][a]` of these rules (`envs.blackjack_model.blackjack_model()`)."""
         return blackjack_model()
 
     @property

@@ -2,12 +2,27 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from envs.native_vec_env import NativeVecEnv
+
+class CopyOwner(Protocol):
+    """What a view needs of the VecEnv whose copy it stands for (`NativeVecEnv` provides it).
+
+    Declared here so that this module needs nothing of the VecEnvs: they import it, not the other way round.
+    """
+
+    shared_names: frozenset[str]
+
+    def shared_value(self, name: str) -> Any:
+        """The value of the shared attribute `name`, the same for every copy."""
+
+    def fixed_message(self, name: str, is_method: bool = False) -> str:
+        """The error message of setting `name` on a copy, which cannot be done."""
+
+    def missing_message(self, name: str, index: int) -> str:
+        """The error message of reading `name` from copy `index`, which has no such attribute."""
 
 
 class CopyView:
@@ -29,10 +44,10 @@ class CopyView:
     """
 
     per_copy: ClassVar[tuple[str, ...]] = ()
-    _vec: NativeVecEnv | None = None  # class defaults, so that they count as the class's and cannot be set
+    _vec: Any = None  # class defaults, so that they count as the class's and cannot be set
     _index: int = -1
 
-    def __init__(self, vec: NativeVecEnv, index: int) -> None:
+    def __init__(self, vec: CopyOwner, index: int) -> None:
         object.__setattr__(self, "_vec", vec)
         object.__setattr__(self, "_index", index)
 

@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from envs import rendering
 from envs.checks import check_flag, check_seed, is_integer
-from envs.layout import DEFAULT_OBSTACLES, GridLayout
+from envs.layout import DEFAULT_OBSTACLES, GridLayout, ModelArrays
 from envs.memory import check_fits
 
 ACTIONS = "an integer 0-3 (0 UP, 1 RIGHT, 2 DOWN, 3 LEFT; numpy integers are fine, bools and floats are not)"
@@ -56,7 +56,7 @@ class GridWorldEnv(gym.Env):
     Observations are state indices `row * cols + col` (row 0 at the top) in `Discrete(rows * cols)`;
     actions are the integers 0 UP, 1 RIGHT, 2 DOWN, 3 LEFT (Python or numpy integers; not True, not 1.0).
     The model is `P[s][a] = [(prob, next_state, reward, terminated), ...]` as in Gymnasium's toy-text envs,
-    made on first use.
+    made on first use; `model_arrays()` gives the same model as numpy arrays, for solvers of large grids.
 
     Every argument is checked (`ValueError` naming it) before anything is built; cells are pairs of integers,
     rewards numbers with |reward| <= 1e20 (`envs.checks.REWARD_LIMIT`), and a grid whose tables (or, when
@@ -128,6 +128,26 @@ class GridWorldEnv(gym.Env):
     @P.setter
     def P(self, model: dict) -> None:
         self._model = model
+
+    def model_arrays(self) -> ModelArrays | None:
+        """The model as numpy arrays, ``(next_states, probs, rewards)``, or None when `P` is what counts.
+
+        The contract, which any env may follow to give a solver its model without the Python objects of `P`:
+
+        - ``next_states`` (S, A, K) integers (or an array broadcasting to that shape), ``probs`` (S, A, K) floats:
+          from state ``s`` under action ``a`` the episode moves to ``next_states[s, a, k]`` and goes on with
+          probability ``probs[s, a, k]``; the rest of the mass, ``1 - probs[s, a].sum()``, ends it (the value after
+          the end is 0). A probability 0 is no outcome; a next state may repeat (its probabilities add up).
+        - ``rewards`` (S, A): the expected immediate reward of each pair, terminating transitions included.
+        - None: the arrays would not be this env's model, because `P` was set (or already built, and may have
+          been changed) or a subclass redefines `P`; read `P` then.
+
+        Here the arrays are built from `layout` (`GridLayout.model_arrays`) and describe exactly the `P` this env
+        would build: S = rows * cols, A = K = 4 (one outcome per executed move).
+        """
+        if type(self).P is not GridWorldEnv.P or self._model is not None:
+            return None
+        return self.layout.model_arrays()
 
     @property
     def nrow(self) -> int:

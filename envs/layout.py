@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from itertools import repeat
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,7 +40,30 @@ TABLE_BYTES_PER_STATE = 128
 MODEL_BYTES_PER_STATE = 700
 MODEL_BYTES_PER_OUTCOME = 200
 
+#: Peak bytes per state while `model_arrays()` is built and a solver makes its sparse matrix from it (762 with
+#: tracemalloc), rounded up.
+ARRAY_MODEL_BYTES_PER_STATE = 800
+
 Cell = tuple[int, int]
+
+
+
+class ModelArrays(NamedTuple):
+    """A finite MDP as numpy arrays, the form `model_arrays()` gives (S states, A actions, K outcomes per pair).
+
+    The value after a terminating transition is 0, so only what continues is listed: from state ``s`` under
+    action ``a`` the episode moves to ``next_states[s, a, k]`` and goes on with probability ``probs[s, a, k]``;
+    the rest of the mass, ``1 - probs[s, a].sum()``, ends the episode. An outcome of probability 0 is no
+    outcome, and one next state may appear in several outcomes of a pair (their probabilities add up).
+    """
+
+    #: (S, A, K) integer next states, or an array that broadcasts to that shape (a read-only view is fine)
+    next_states: np.ndarray
+    #: (S, A, K) float probabilities of moving to that next state and continuing
+    probs: np.ndarray
+    #: (S, A) float expected immediate reward of each pair, terminating transitions included
+    rewards: np.ndarray
+
 
 _CELL = "a (row, col) cell of integers (numpy integers are fine; floats, bools and strings are not)"
 
@@ -337,12 +360,45 @@ class GridLayout:
             for s, (is_free, up, right, down, left) in enumerate(zip(free, *per_action, strict=True))
         }
 
-    def sample_moves(self, states: np.ndarray, actions: np.ndarray, uniform4: np.ndarray) -> np.ndarray:
-        """Next states of a batch: `uniform4` holds one draw in [0, 4) per element (alias sampling)."""
-        k = uniform4.astype(np.intp)
-        flat = actions * 4 + k
-        executed = np.where(uniform4 - k < self.alias_keep.ravel()[flat], k, self.alias_to.ravel()[flat])
-        return self.move.ravel()[states * 4 + executed]
+    def model_arrays(self) -> ModelArrays:
+        """The model of `transition_model()` as numpy arrays (`ModelArrays`), built for all states at once.
+
+        A free cell's action ``a`` has one outcome per executed move ``d`` (K = 4): the cell ``move[s, d]`` with
+        the probability ``transition[a, d]`` when that cell is no terminal, else probability 0 (entering a
+        terminal ends the episode); moves that land in the same cell (against a wall) are merged into the first
+        of them, in order, as the toy-text lists of `P` add up. The expected reward is the sum over the moves, in
+        order, of ``transition[a, d]`` times the reward of the cell entered. Terminal and obstacle cells end at
+        once with reward 0. So a solver reads from the arrays, bit for bit, the model it reads from `P`.
+        The arrays are a small fraction of the Python objects of `P`; a grid whose arrays (and the sparse matrix
+        a solver makes of them) would not fit in memory is refused with the bytes they need.
+        """
+        S, A = self.n_states, 4
+        check_fits(
+            f"the array model (model_arrays) of the {self.rows}x{self.cols} grid ({S:,} states)",
+            S * ARRAY_MODEL_BYTES_PER_STATE,
+            ARRAY_MODEL_BYTES_PER_STATE,
+            "states (rows * cols) for an array model",
+        )
+        free = self.kind == FREE
+        move = self.move.astype(np.int64)  # (S, 4): next state per executed move
+        continues = ~self.is_terminal
+        rewards = np.zeros((S, A))
+        probs = np.zeros((S, A, 4))
+        for a in range(A):
+            for d in np.flatnonzero(self.transition[a] > 0.0):
+                p = float(self.transition[a, d])
+                rewards[:, a] += p * self.reward_of[move[:, d]]
+                probs[:, a, d] = np.where(free & continues[move[:, d]], p, 0.0)
+        rewards[~free] = 0.0
+        next_states = np.broadcast_to(move[:, None, :], (S, A, 4))
+        for d in range(1, 4):  # merge a move into the first earlier move that lands in the same cell
+            merged = np.zeros((S, A), dtype=bool)
+            for e in range(d):
+                hit = ~merged & (next_states[..., e] == next_states[..., d])
+                probs[..., e] = np.where(hit, probs[..., e] + probs[..., d], probs[..., e])
+                merged |= hit
+            probs[..., d] = np.where(merged, 0.0, probs[..., d])
+        return ModelArrays(next_states, probs, rewards)
 
     def kwargs(self) -> dict[str, Any]:
         """The constructor arguments that rebuild this layout (JSON-friendly)."""

@@ -15,6 +15,7 @@ from envs import rendering
 from envs.checks import LONGEST_EPISODE, check_positive_integer, check_seed
 from envs.copy_view import CopyView
 from envs.grid_world import GridWorldEnv
+from envs.layout import ModelArrays
 from envs.native_vec_env import NativeVecEnv
 from envs.running_info import RUNNING_INFO
 
@@ -51,6 +52,10 @@ class GridWorldCopy(CopyView, GridWorldEnv):
     def P(self) -> dict:
         """The model all copies share (`GridWorldEnv.P` is made on first use; so is this)."""
         return self._vec.P
+
+    def model_arrays(self) -> ModelArrays | None:
+        """The arrays of the model all copies share: the VecEnv's `model_arrays()`."""
+        return self._vec.model_arrays()
 
 
 class GridWorldVecEnv(NativeVecEnv):
@@ -123,6 +128,16 @@ class GridWorldVecEnv(NativeVecEnv):
     def P(self) -> dict:
         """The toy-text model `P[s][a]`, as on the scalar env."""
         return self._proto.P
+
+    def model_arrays(self) -> ModelArrays | None:
+        """The model as numpy arrays, as `GridWorldEnv.model_arrays` gives it (same contract), or None when `P` counts.
+
+        The arrays are those of the env all copies share; None when that env's `P` was set or built, or when a
+        subclass redefines `P`.
+        """
+        if type(self).P is not GridWorldVecEnv.P:
+            return None
+        return self._proto.model_arrays()
 
     # -------------------------------------------------------------------------------------- stepping
     def _starts(self, count: int) -> np.ndarray | int:
