@@ -191,14 +191,14 @@ def _after_hit(player_sum: int, usable_ace: int, card: int) -> tuple[int, int]:
 @cache
 def _model() -> tuple[tuple[tuple[Transition, ...], tuple[Transition, ...]], ...]:
     """The model as nested tuples (immutable, so it can be cached and shared)."""
-    rows = []
+    rows: list[tuple[tuple[Transition, ...], tuple[Transition, ...]]] = []
     for s in range(N_STATES):
         player_sum, dealer_card, usable_ace = observation_of(s)
         if not _is_decision(player_sum, dealer_card, usable_ace):
             rows.append((((1.0, s, 0.0, True),), ((1.0, s, 0.0, True),)))
             continue
         stick = tuple((p, s, r, True) for p, r in _stick_outcomes(player_sum, dealer_card))
-        hit = []
+        hit: list[Transition] = []
         for card, p in zip(CARD_VALUES.tolist(), CARD_PROBS.tolist(), strict=True):
             new_sum, new_ace = _after_hit(player_sum, usable_ace, card)
             bust = new_sum > 21

@@ -116,8 +116,9 @@ class GridWorldEnv(gym.Env):
             layout = self.layout
             check_fits(
                 f"P, the toy-text model of the {layout.rows}x{layout.cols} grid (rows={layout.rows}, "
-                f"cols={layout.cols}: {layout.n_states:,} states as Python dicts; the numpy tables env.layout.move, "
-                "env.layout.transition, env.layout.reward_of and env.layout.is_terminal hold the same model),",
+                f"cols={layout.cols}: {layout.n_states:,} states as Python dicts; env.model_arrays() gives the same "
+                "model as numpy arrays, and the tables env.layout.move, env.layout.transition, env.layout.reward_of "
+                "and env.layout.is_terminal hold it too),",
                 layout.model_bytes(),
                 layout.model_bytes() / layout.n_states,
                 "states (rows * cols) for a model",

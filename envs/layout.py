@@ -391,13 +391,13 @@ class GridLayout:
                 probs[:, a, d] = np.where(free & continues[move[:, d]], p, 0.0)
         rewards[~free] = 0.0
         next_states = np.broadcast_to(move[:, None, :], (S, A, 4))
-        for d in range(1, 4):  # merge a move into the first earlier move that lands in the same cell
+        for later in range(1, 4):  # merge a move into the first earlier move that lands in the same cell
             merged = np.zeros((S, A), dtype=bool)
-            for e in range(d):
-                hit = ~merged & (next_states[..., e] == next_states[..., d])
-                probs[..., e] = np.where(hit, probs[..., e] + probs[..., d], probs[..., e])
+            for e in range(later):
+                hit = ~merged & (next_states[..., e] == next_states[..., later])
+                probs[..., e] = np.where(hit, probs[..., e] + probs[..., later], probs[..., e])
                 merged |= hit
-            probs[..., d] = np.where(merged, 0.0, probs[..., d])
+            probs[..., later] = np.where(merged, 0.0, probs[..., later])
         return ModelArrays(next_states, probs, rewards)
 
     def kwargs(self) -> dict[str, Any]:

@@ -67,6 +67,7 @@ class GridWorldVecEnv(NativeVecEnv):
     statistics work without a VecMonitor. `get_attr`, `set_attr` and `env_method` act on each copy as a
     `GridWorldEnv` (`GridWorldCopy`): `set_attr("s", 4, indices=[0, 1])` moves copies 0 and 1. Actions are
     refused as the scalar env refuses them: one integer 0-3 per copy, of an integer dtype (not bool, not float).
+    The model of the world is the scalar env's: `P` and `model_arrays()`.
 
     :param n_envs: number of copies
     :param seed: seed of the random generator (the same seed gives the same trajectories)

@@ -115,6 +115,33 @@ def test_state_index_is_the_state_indexers():
         bm.observation_of(704)
 
 
+def test_state_indices_number_a_batch_as_state_index_and_the_state_indexer_do():
+    indexer = StateIndexer(bm.OBSERVATION_SPACE)
+    observations = [indexer.observation(state) for state in range(bm.N_STATES)]
+    sums, cards, aces = (np.array(part) for part in zip(*observations, strict=True))
+    indices = bm.state_indices(sums, cards, aces)
+    assert indices.dtype == np.int64
+    np.testing.assert_array_equal(indices, np.arange(bm.N_STATES))
+    np.testing.assert_array_equal(indices, indexer.index_batch((sums, cards, aces)))
+    assert bm.state_indices([13], [2], [1]).tolist() == [bm.state_index(13, 2, 1)]
+    assert bm.state_indices(np.arange(12, 22), 10, 0).tolist() == [bm.state_index(t, 10, 0) for t in range(12, 22)]
+    assert bm.state_indices([], [], []).size == 0
+    with pytest.raises(ValueError, match="player_sums must lie in 0..31"):
+        bm.state_indices([32], [1], [0])
+    with pytest.raises(ValueError, match="usable_aces must lie in 0..1"):
+        bm.state_indices([13], [1], [-1])
+    with pytest.raises(ValueError, match="dealer_cards must hold integers"):
+        bm.state_indices([13], [1.0], [0])
+
+
+def test_the_model_lives_in_envs_and_sb3_mc_gives_the_same_objects():
+    import envs.blackjack_model as env_model
+
+    for name in env_model.__all__:
+        assert getattr(bm, name) is getattr(env_model, name), name
+    assert set(env_model.__all__) < set(bm.__all__)
+
+
 # ----------------------------------------------------------------------------------- the model
 def test_model_is_a_valid_toy_text_model():
     P = bm.blackjack_model()

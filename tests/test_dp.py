@@ -442,3 +442,79 @@ def test_the_policy_of_value_iteration_at_gamma_1_ends_where_the_optimum_does(kw
 def test_below_gamma_1_the_policy_of_value_iteration_is_the_lowest_index_tie():
     result = value_iteration(gym.make("FrozenLake-v1", is_slippery=False), gamma=0.9)
     np.testing.assert_array_equal(result.policy, greedy_policy(result.Q))
+
+
+# ------------------------------------------------------------------------- an env's model as arrays
+class Corridor(gym.Env):
+    """Five cells in a row, 0 LEFT and 1 RIGHT, slipping back with probability 0.25; leaving cell 4 pays +1.
+
+    It gives its model both ways: ``P`` and ``model_arrays()`` (the contract of ``sb3_mc.dp``), or only ``P``
+    when ``arrays`` is False (then ``model_arrays()`` says None).
+    """
+
+    observation_space = gym.spaces.Discrete(5)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, arrays: bool = True) -> None:
+        self.arrays = arrays
+        self.P_reads = 0
+
+    def _outcomes(self, s: int, a: int) -> list[tuple[float, int, float, bool]]:
+        forward = min(s + 1, 4) if a == 1 else max(s - 1, 0)
+        back = max(s - 1, 0)
+        if s == 4 and a == 1:
+            return [(0.75, 4, 1.0, True), (0.25, back, -0.1, False)]
+        return [(0.75, forward, -0.1, False), (0.25, back, -0.1, False)]
+
+    @property
+    def P(self) -> dict:
+        self.P_reads += 1
+        return {s: {a: self._outcomes(s, a) for a in range(2)} for s in range(5)}
+
+    def model_arrays(self):
+        if not self.arrays:
+            return None
+        next_states = np.zeros((5, 2, 2), dtype=np.int64)
+        probs = np.zeros((5, 2, 2))
+        rewards = np.zeros((5, 2))
+        for s in range(5):
+            for a in range(2):
+                for k, (prob, nxt, reward, terminated) in enumerate(self._outcomes(s, a)):
+                    next_states[s, a, k] = nxt
+                    probs[s, a, k] = 0.0 if terminated else prob
+                    rewards[s, a] += prob * reward
+        return next_states, probs, rewards
+
+
+def test_an_env_s_model_arrays_are_read_instead_of_its_P():
+    env = Corridor()
+    from_arrays = tabular_model(gym.wrappers.TimeLimit(env, 100))  # looked up on the unwrapped env
+    assert env.P_reads == 0
+    from_P = tabular_model(env.P)
+    np.testing.assert_array_equal(from_arrays.P_cont, from_P.P_cont)  # cell 0 slips back into itself: merged
+    np.testing.assert_array_equal(from_arrays.R, from_P.R)
+    assert from_arrays.P_cont[0, 0, 0] == 1.0
+    only_P = Corridor(arrays=False)
+    np.testing.assert_array_equal(tabular_model(only_P).P_cont, from_P.P_cont)
+    assert only_P.P_reads == 1
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda n, p, r: (n, p), "must give \\(next_states, probs, rewards\\)"),
+        (lambda n, p, r: (n, p[..., 0], r), "probs must have shape \\(S, A, K\\)"),
+        (lambda n, p, r: (n.astype(float), p, r), "next_states must be integers"),
+        (lambda n, p, r: (n[:, :, :1, None], p, r), "do not fit probs"),
+        (lambda n, p, r: (n, np.where(p > 0, -p, p), r), "finite and >= 0"),
+        (lambda n, p, r: (n, p * 2, r), "sum to more than 1"),
+        (lambda n, p, r: (n + 5, p, r), "outside 0..4"),
+        (lambda n, p, r: (n, p, r * np.inf), "rewards must be finite"),
+    ],
+)
+def test_malformed_model_arrays_are_refused(change, message):
+    arrays = Corridor().model_arrays()
+    env = Corridor()
+    env.model_arrays = lambda: change(*arrays)
+    with pytest.raises(ValueError, match=f"model_arrays\\(\\).*{message}"):
+        tabular_model(env)

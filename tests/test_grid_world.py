@@ -292,6 +292,100 @@ def test_import_registers_and_module_prefix_imports_package():
     assert result.stdout.split() == ["GridWorldEnv", "1000", "8"]
 
 
+def test_import_envs_loads_neither_torch_nor_sb3_and_the_vec_envs_load_them_on_first_use():
+    """What a SubprocVecEnv worker imports to know the ids: Gymnasium and numpy, not the agents' stack."""
+    code = (
+        "import sys, time\n"
+        "start = time.perf_counter()\n"
+        "import envs\n"
+        "seconds = time.perf_counter() - start\n"
+        "from gymnasium.envs.registration import registry\n"
+        "assert 'GridWorld4x3-v0' in registry and 'GridWorld-v0' in registry\n"
+        "heavy = sorted(m for m in ('torch', 'stable_baselines3', 'sb3_mc') if m in sys.modules)\n"
+        "from envs import BlackjackVecEnv, GridWorldVecEnv\n"
+        "from stable_baselines3.common.vec_env import VecEnv\n"
+        "assert issubclass(GridWorldVecEnv, VecEnv) and issubclass(BlackjackVecEnv, VecEnv)\n"
+        "assert envs.GridWorldVecEnv is GridWorldVecEnv and 'GridWorldVecEnv' in dir(envs)\n"
+        "assert 'sb3_mc' not in sys.modules\n"
+        "print(heavy, seconds)\n"
+    )
+    environment = dict(os.environ, PYTHONPATH=str(REPO))
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=environment, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    heavy, seconds = result.stdout.rsplit(" ", 1)
+    assert heavy == "[]"
+    assert float(seconds) < 2.0  # well under 0.5 s on an idle machine; the bound leaves room for a busy one
+    with pytest.raises(AttributeError, match="no attribute 'NoSuchEnv'"):
+        envs.NoSuchEnv  # noqa: B018
+
+
+def test_no_module_of_envs_imports_sb3_mc():
+    """The env package stands alone: the agents (sb3_mc) import it, never the other way round."""
+    import ast
+
+    for path in sorted((REPO / "envs").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            else:
+                continue
+            assert not any(name.split(".")[0] == "sb3_mc" for name in names), (path.name, names)
+
+
+# ------------------------------------------------------------------------------------ model arrays
+def test_model_arrays_are_the_model_of_P():
+    """`model_arrays()`: continuing outcomes (S, A, K), the rest of the mass ends the episode, and R (S, A)."""
+    env = GridWorldEnv(rows=3, cols=5, obstacles=[(1, 1)], terminals={(0, 4): 1.0, (2, 4): -1.0})
+    next_states, probs, rewards = env.model_arrays()
+    S = env.layout.n_states
+    assert env._model is None  # no P was built
+    assert np.broadcast_to(next_states, probs.shape).shape == probs.shape == (S, 4, 4) and rewards.shape == (S, 4)
+    for s in range(S):
+        for a in range(4):
+            expected_reward, continuing = 0.0, Counter()
+            for prob, nxt, reward, terminated in env.P[s][a]:
+                expected_reward += prob * reward
+                if not terminated:
+                    continuing[nxt] += prob
+            got = Counter()
+            for k in range(4):
+                if probs[s, a, k] > 0:
+                    got[int(next_states[s, a, k])] += probs[s, a, k]
+            assert got == continuing and rewards[s, a] == expected_reward, (s, a)
+
+
+def test_model_arrays_are_none_when_P_counts():
+    env = GridWorldEnv()
+    assert env.model_arrays() is not None
+    env.P  # built: from now on P (which a caller may change in place) is the model  # noqa: B018
+    assert env.model_arrays() is None
+    own = GridWorldEnv()
+    own.P = {s: {a: [(1.0, s, 0.0, True)] for a in range(4)} for s in range(12)}
+    assert own.model_arrays() is None
+
+    class OwnModel(GridWorldEnv):
+        @property
+        def P(self) -> dict:
+            return {s: {a: [(1.0, s, 0.0, True)] for a in range(4)} for s in range(12)}
+
+    assert OwnModel().model_arrays() is None
+
+
+def test_vec_env_and_its_copies_give_the_arrays_of_the_world_they_share():
+    kwargs = {"rows": 4, "cols": 6, "terminals": {(0, 5): 1.0}}
+    vec = envs.GridWorldVecEnv(3, **kwargs)
+    expected = GridWorldEnv(**kwargs).model_arrays()
+    for arrays in (vec.model_arrays(), vec.env_method("model_arrays", indices=[2])[0]):
+        for got, want in zip(arrays, expected, strict=True):
+            np.testing.assert_array_equal(got, want)
+    vec.P  # noqa: B018
+    assert vec.model_arrays() is None  # the shared env's P was built: P counts
+
+
 # -------------------------------------------------------------------------------- exploring starts
 def test_without_exploring_starts_every_reset_is_the_start():
     env = GridWorldEnv()

@@ -17,9 +17,7 @@ from sb3_mc.dp.model import _PROB_TOL, ModelLike, TabularModel, _check_gamma
 from sb3_mc.dp.reading import tabular_model
 
 _LEAK_TOL = 1e-12  # a state "leaks" (can terminate) when its continuation mass is below 1 - _LEAK_TOL
-
 _INF_SURROGATE = 1e12  # finite stand-in for +-inf / nan values when computing Q in policy iteration
-
 _DENSE_STATIONARY = 2000  # recurrent classes up to this size get their stationary law by dense least squares
 
 

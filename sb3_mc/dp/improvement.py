@@ -103,9 +103,9 @@ def policy_iteration(env_or_model: ModelLike, gamma: float = 1.0, max_iterations
     only tie). When greedy improvement stalls, a second test looks for such a zero-reward closed set among
     the tied actions and switches to it (see ``_zero_reward_escape``) before declaring convergence.
 
-    Each round is one sparse LU. From its start policy a large world can need many rounds (the N x N grid worlds
-    of ``bench/bench_dp.py``: 22 at N = 100, 93 at N = 300, 27 s); :func:`value_iteration`, which ends in policy
-    iteration from a well-informed policy, is the faster way to the same optimum there.
+    Each round is one sparse LU. From its start policy a large world can need many rounds (more the larger the
+    grid); :func:`value_iteration`, which ends in policy iteration from a well-informed policy, is the faster way
+    to the same optimum there.
     """
     gamma = _check_gamma(gamma)
     if max_iterations < 1:

@@ -12,7 +12,6 @@ import numpy as np
 import scipy.sparse as sp
 
 _DENSE_LIMIT = 2**28  # bytes: the dense ``TabularModel.P_cont`` is only made for models up to this size
-
 _PROB_TOL = 1e-6  # tolerance on sum_s' P(s' | s, a) == 1 when validating a model
 
 
@@ -53,12 +52,16 @@ class TabularModel:
     expected immediate reward (terminating transitions included).
 
     Built with ``TabularModel(P_cont, R)`` where ``P_cont`` is either that sparse (S * A, S) matrix or a dense
-    (S, A, S) array (the former representation); entries <= 0 are dropped (a zero probability is no edge of the
-    policy graphs that undiscounted evaluation reads). ``P_cont`` as a dense (S, A, S) array is still available,
-    made on first use, for models of at most 256 MiB; larger ones raise ``ValueError`` (use ``P_csr``).
+    (S, A, S) array; entries <= 0 are dropped (a zero probability is no edge of the policy graphs that
+    undiscounted evaluation reads). ``P_cont`` as a dense (S, A, S) array is available too, made on first use,
+    for models of at most 256 MiB; larger ones raise ``ValueError`` (use ``P_csr``).
     """
 
     __slots__ = ("_P_csr", "_R", "_P_cont", "_entry_rows")
+    _P_csr: sp.csr_array
+    _R: np.ndarray
+    _P_cont: np.ndarray | None
+    _entry_rows: np.ndarray | None
 
     def __init__(self, P_cont: Any, R: Any) -> None:
         reward = np.array(R, dtype=np.float64)
@@ -105,7 +108,8 @@ class TabularModel:
     @property
     def P_cont(self) -> np.ndarray:
         """Dense, read-only (S, A, S) continuation probabilities, made on first use (small models only)."""
-        if self._P_cont is None:
+        dense = self._P_cont
+        if dense is None:
             S, A = self.n_states, self.n_actions
             n_bytes = S * A * S * 8
             if n_bytes > _DENSE_LIMIT:
@@ -113,17 +117,18 @@ class TabularModel:
                     f"the dense P_cont of this model ({S:,} states x {A} actions x {S:,} states) would take "
                     f"{n_bytes / 2**30:.1f} GiB; use the sparse TabularModel.P_csr (rows s * A + a) instead"
                 )
-            dense = self._P_csr.toarray().reshape(S, A, S)
-            object.__setattr__(self, "_P_cont", _frozen(dense))
-        return self._P_cont
+            dense = _frozen(self._P_csr.toarray().reshape(S, A, S))
+            object.__setattr__(self, "_P_cont", dense)
+        return dense
 
     @property
     def entry_rows(self) -> np.ndarray:
         """Row (``s * A + a``) of each stored entry of ``P_csr``, for per-row reductions (made on first use)."""
-        if self._entry_rows is None:
-            rows = np.repeat(np.arange(self.n_states * self.n_actions), np.diff(self._P_csr.indptr))
-            object.__setattr__(self, "_entry_rows", _frozen(rows))
-        return self._entry_rows
+        rows = self._entry_rows
+        if rows is None:
+            rows = _frozen(np.repeat(np.arange(self.n_states * self.n_actions), np.diff(self._P_csr.indptr)))
+            object.__setattr__(self, "_entry_rows", rows)
+        return rows
 
     def policy_rows(self, policy: np.ndarray) -> np.ndarray:
         """The row of ``P_csr`` (and of ``R.ravel()``) that each state uses under a deterministic policy."""

@@ -14,11 +14,8 @@ from sb3_mc.dp.model import DPResult, ModelLike, TabularModel, _backup, _check_g
 from sb3_mc.dp.reading import tabular_model
 
 _SWEEPS_BEFORE_EVALUATION = 200  # value iteration at gamma < 1 may evaluate its greedy policy after this many sweeps
-
 _STABILITY_INTERVAL = 10  # ... when that policy is the same as this many sweeps before
-
 _POLISH_TOL = 1e-6  # value iteration ends on the exact optimum found from its sweeps if that is this close (relative)
-
 _POLISH_ROUNDS = 100  # ... by at most this many rounds of policy iteration
 
 
@@ -126,7 +123,7 @@ def value_iteration(
             greedy = greedy_policy(Q)
             if last_greedy is not None and np.array_equal(greedy, last_greedy):
                 V, Q, jumped = _evaluation_jump(model, V, Q, policy, gamma)
-                if jumped is not policy:
+                if jumped is not policy and jumped is not None:
                     policy, known = jumped, (jumped, V)
             last_greedy = greedy
         V_new = _row_max(Q)
