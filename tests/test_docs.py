@@ -5,9 +5,9 @@ The fenced blocks of each page are read in order and numbered per page (1, 2, ..
 
 - a ```python block is executed in a fresh namespace (`__name__ == "__main__"`) in this process, inside a
   temporary folder, its printed output captured;
-- a ```bash block is run by bash (`set -e`) in a temporary folder that links to the repository's
-  `examples/` and `bench/`, with the venv's `bin/` first on PATH, so `sb3-mc`, `sb3-mc-zoo` and `python` are
-  the venv's, and the repository first on PYTHONPATH;
+- a ```bash block runs in a temporary folder that links to the repository's `examples/` and `bench/`, line by
+  line as bash would run it with the venv active (`sb3-mc`, `sb3-mc-zoo` and `python` are the venv's), in a
+  process forked from this one (see doc_shell.py: that saves starting Python and importing torch each time);
 - a block whose first line is `# not run by the tests: <reason>` is skipped with that reason (`make`,
   `pip install`, benchmarks that take minutes);
 - a block whose first line is `# file: <path>` shows a file of the repository: it must equal that file.
@@ -25,12 +25,11 @@ import contextlib
 import io
 import os
 import re
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from doc_shell import commands_of, run_block
 
 REPO = Path(__file__).resolve().parent.parent
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -40,7 +39,6 @@ FENCE = re.compile(r"^```(\S*)\s*(.*)$")
 
 # (page, block number) -> [(text shown, text run instead), ...]: smaller budgets for the test run
 SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
-    ("README.md", 5): [("--timesteps 2000000", "--timesteps 200000"), ("--episodes 1000", "--episodes 100")],
     ("README.md", 6): [("--seeds 3 --timesteps 300000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1")],
     ("README.md", 7): [("-n 100000", "-n 20000"), ("-n 1000", "-n 300")],
     ("docs/algorithms.md", 1): [("200_000", "20_000"), ("1_000_000", "100_000")],
@@ -79,19 +77,9 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
 
 # (page, block number) -> text its output must contain (besides a ```text block right after it)
 EXPECT: dict[tuple[str, int], list[str]] = {
-    ("README.md", 5): [
-        "learned policy      optimal policy (dynamic programming)",
-        "free cells take an optimal action",
-        "GridWorld4x3-v0: mean return",
-    ],
-    ("README.md", 6): ["| mc |", "| ppo |", "| dqn |"],
     ("README.md", 7): ["Mean reward:"],
     ("docs/algorithms.md", 1): ["(12, 4)", "mean return"],
-    ("docs/cli.md", 1): [
-        "learned policy      optimal policy (dynamic programming)",
-        "9 of 9 free cells take an optimal action.",
-        "value of this policy from the env's start: 0.7453 (optimal: 0.7453, dynamic programming)",
-    ],
+    ("docs/compare.md", 1): ["| mc |", "| ppo |", "| dqn |"],
     ("docs/compare.md", 2): ["| mc |", "| dqn |", "learning_rate: lin_5e-4"],
     ("docs/other_envs.md", 3): [
         "value of this policy from the env's start: -6.0000 (optimal: -6.0000, dynamic programming)",
@@ -102,7 +90,6 @@ EXPECT: dict[tuple[str, int], list[str]] = {
 
 # blocks that take more than a few seconds of CPU even with the budgets above (worker processes, PPO, RL Zoo)
 SLOW: set[tuple[str, int]] = {
-    ("README.md", 6),
     ("README.md", 7),
     ("docs/compare.md", 1),
     ("docs/compare.md", 2),
@@ -158,8 +145,34 @@ def blocks_of(path: Path) -> list[Block]:
 ALL_BLOCKS = [block for path in PAGES for block in blocks_of(path)]
 
 
+def _commands(block: Block) -> object:
+    """What a block runs, comments and layout aside: two blocks that run the same are run once."""
+    text = _runnable_text(block)
+    if block.language == "bash":
+        return ("bash", commands_of(text))
+    return ("python", [line.split("#")[0].rstrip() for line in text.splitlines() if line.split("#")[0].strip()])
+
+
+def _same_as_earlier() -> dict[tuple[str, int], str]:
+    """Blocks that run exactly what an earlier block runs (the README repeats a few docs examples)."""
+    first: dict[str, Block] = {}
+    same: dict[tuple[str, int], str] = {}
+    for block in ALL_BLOCKS:
+        what = repr(_commands(block))
+        if what in first:
+            same[block.key] = f"{first[what].page}:{first[what].number}"
+        else:
+            first[what] = block
+    return same
+
+
+def _keys_run_by(block: Block) -> list[tuple[str, int]]:
+    """The block's own key and those of the later blocks that run the same (their checks are made here)."""
+    return [block.key, *(key for key, first in SAME.items() if first == f"{block.page}:{block.number}")]
+
+
 def _param(block: Block):
-    marks = [pytest.mark.slow] if block.key in SLOW else []
+    marks = [pytest.mark.slow] if set(_keys_run_by(block)) & SLOW else []
     return pytest.param(block, id=f"{block.page}:{block.number}", marks=marks)
 
 
@@ -169,14 +182,6 @@ def _runnable_text(block: Block) -> str:
         assert old in text, f"{block.page} block {block.number} (line {block.line}) no longer shows {old!r}"
         text = text.replace(old, new)
     return text
-
-
-def _shell_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
-    env["MPLBACKEND"] = "Agg"
-    return env
 
 
 def _run_python(text: str, folder: Path, name: str) -> str:
@@ -195,16 +200,13 @@ def _run_python(text: str, folder: Path, name: str) -> str:
 def _run_bash(text: str, folder: Path, name: str) -> str:
     for linked in ("examples", "bench"):
         (folder / linked).symlink_to(REPO / linked, target_is_directory=True)
-    done = subprocess.run(
-        ["bash", "-e", "-c", text],
-        cwd=folder,
-        env=_shell_env(),
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, f"{name} failed ({done.returncode}):\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
-    return done.stdout + done.stderr
+    code, output = run_block(text, folder)
+    assert code == 0, f"{name} failed ({code}):\n{output[-5000:]}"
+    return output
+
+
+SAME = _same_as_earlier()
+BY_KEY = {block.key: block for block in ALL_BLOCKS}
 
 
 def test_every_page_has_its_tables_right():
@@ -230,10 +232,15 @@ def test_doc_example_runs(block: Block, tmp_path: Path):
         assert path.is_file(), f"{name} shows {path}, which is not there"
         assert path.read_text() == shown, f"{name} no longer matches {path}"
         return
+    if block.key in SAME:
+        pytest.skip(f"{name} runs what {SAME[block.key]} runs, and is checked there")
     text = _runnable_text(block)
     output = (_run_python if block.language == "python" else _run_bash)(text, tmp_path, name)
-    expected = list(EXPECT.get(block.key, []))
-    if block.shown_output is not None and block.key not in SMALLER:
-        expected += [line.rstrip() for line in block.shown_output.splitlines() if line.strip() not in ("", "...")]
+    expected: list[str] = []
+    for key in _keys_run_by(block):
+        expected += EXPECT.get(key, [])
+        shown = BY_KEY[key].shown_output
+        if shown is not None and key not in SMALLER:
+            expected += [line.rstrip() for line in shown.splitlines() if line.strip() not in ("", "...")]
     for line in expected:
         assert line in output, f"{name}: {line!r} not in its output:\n{output[-3000:]}"
