@@ -358,7 +358,7 @@ def test_tables_are_torch_buffers_of_the_policy():
     params = model.get_parameters()["policy"]
     assert set(params) >= {"q_table", "weight_table", "visit_counts", "greedy_actions"}
     assert np.array_equal(params["weight_table"].numpy(), model.cumulative_weights)
-    assert isinstance(model.policy.q_table, th.Tensor) and model.cumulative_weights.sum() > 0
+    assert isinstance(model.policy.q_tensor, th.Tensor) and model.cumulative_weights.sum() > 0
     np.testing.assert_array_equal(model.visited, model.visit_counts.sum(axis=1) > 0)
 
 

@@ -293,3 +293,37 @@ def test_a_save_that_cannot_be_written_names_the_file_asked_for_and_load_checks_
     model.save(tmp_path / "mc")
     with pytest.raises(ValueError, match="device must be 'cpu', 'auto' or another torch device, got 'bogus'"):
         MonteCarloControl.load(tmp_path / "mc", device="bogus")
+
+
+# ------------------------------------------------------------------------- models saved by version 0.1.0
+DATA = Path(__file__).parent / "data"
+
+
+def test_models_saved_by_version_0_1_0_load_with_their_tables_and_go_on_learning():
+    # Saved at commit bcd3f48 (learn(2000) on GridWorldVecEnv(2, seed=0), seed=0), whose policies registered their torch buffers under the state-dict keys
+    # (q_table, weight_table, visit_counts, greedy_actions; value_table, ...): the tables come back exactly,
+    # the keys of get_parameters are unchanged, and each model learns on.
+    from sb3_mc import OffPolicyMonteCarloControl
+
+    tables = np.load(DATA / "v0_1_0_tables.npz")
+    control = MonteCarloControl.load(DATA / "mc_control_v0_1_0.zip", env=GridWorldVecEnv(2, seed=0))
+    for got, want in ((control.q_table, "mc_q"), (control.visit_counts, "mc_n"), (control.greedy_policy, "mc_g")):
+        np.testing.assert_array_equal(got, tables[want])
+    np.testing.assert_array_equal(control.policy.weights, tables["mc_w"])
+    assert set(control.get_parameters()["policy"]) == {"q_table", "weight_table", "visit_counts", "greedy_actions"}
+    assert control.recency_in_use == 3 and control.recency_horizon_in_use == 600 * 48 / 3
+    off = OffPolicyMonteCarloControl.load(DATA / "off_policy_control_v0_1_0.zip", env=GridWorldVecEnv(2, seed=0))
+    np.testing.assert_array_equal(off.q_table, tables["off_q"])
+    np.testing.assert_array_equal(off.cumulative_weights, tables["off_c"])
+    np.testing.assert_array_equal(off.greedy_policy, tables["off_g"])
+    assert off.recency == 1 and off.recency_horizon is None
+    prediction = MonteCarloPrediction.load(
+        DATA / "mc_prediction_v0_1_0.zip", env=GridWorldVecEnv(2, seed=0), target_policy=np.zeros(12, dtype=np.int64)
+    )
+    np.testing.assert_array_equal(prediction.values, tables["p_v"])
+    np.testing.assert_array_equal(prediction.visit_counts, tables["p_n"])
+    assert set(prediction.get_parameters()["policy"]) == {"value_table", "weight_table", "visit_counts"}
+    for model in (control, off, prediction):
+        before = int(model.visit_counts.sum())
+        model.learn(400, reset_num_timesteps=False)
+        assert model.visit_counts.sum() > before

@@ -1,4 +1,32 @@
-"""How returns are averaged into the value tables: sample averages, time-weighted averages, constant alpha."""
+"""How returns are averaged into the value tables: sample averages, recency weights, constant alpha.
+
+Recency, the same in all three algorithms: with `alpha=None` a return weighs tau**recency, tau the algorithm's
+clock (`RecencyClock`) when the return arrives. The clock counts the episodes seen, t, slowed to
+tau = t / (1 + t / H) so that it levels off at the horizon H (`recency_horizon`; None: never, tau = t).
+recency 0 gives every return weight 1, the plain sample average (step size 1/n), whatever the clock.
+
+Weighting by the time a return arrives, not by how many returns the entry already has, lets the returns of
+early policies fade even for actions that exploration rarely samples once they are no longer greedy. Before
+the horizon the weights keep about the last 1/recency of the run; past it new returns weigh alike, as in a
+plain average, so the estimates' noise keeps falling and a policy that has settled stays put. Without a
+horizon, weights t**recency over n returns are worth (2 recency + 1) / (recency + 1)**2 of n equal ones:
+3/4 at recency 1, under 1/5 at recency 9.
+
+The defaults, and why:
+
+- `MonteCarloControl`: recency "auto" = 2 log10(state-action pairs), rounded, within 3..10 (`auto_recency`),
+  and horizon "auto" = `RECENCY_LEVEL_OFF_PER_PAIR` episodes per state-action pair / recency. In generalised
+  policy iteration the policy after a state keeps improving, so old returns underestimate every action, most
+  of all one that is no longer greedy (it gets new returns only from exploring starts); the larger the world,
+  the longer the policy keeps changing, hence the larger recency. A recency too large for a small world
+  forgets too fast. The horizon puts the end of forgetting at a few hundred episodes per pair, whatever
+  the recency.
+- `OffPolicyMonteCarloControl`: recency 1, no horizon. The greedy target keeps changing, and the returns
+  learnt under early greedy policies (long looping episodes with the large weights of long greedy tails)
+  would stay in a plain weighted average (recency 0, the textbook's) for a very long time; weights t let
+  them fade while keeping most of the later returns' worth, so no horizon is needed.
+- `MonteCarloPrediction`: recency 0: the evaluated policy is fixed, so its returns do not change over time.
+"""
 
 from __future__ import annotations
 
@@ -7,28 +35,54 @@ import numpy as np
 # Rescale the weight tables when the newest weight passes this (the ratios, all that matters, stay the same).
 _MAX_WEIGHT = 1e150
 
+#: Episodes per state-action pair, divided by the recency, after which the clock levels off with
+#: recency_horizon="auto".
+RECENCY_LEVEL_OFF_PER_PAIR = 600
+
+
+def auto_recency(n_pairs: int) -> int:
+    """recency="auto": 2 log10(state-action pairs), rounded, within 3..10 (3 for 48 pairs, 9 for 40,000)."""
+    return int(min(10, max(3, round(2.0 * np.log10(max(n_pairs, 1))))))
+
+
+def auto_horizon(n_pairs: int, recency: int) -> float:
+    """recency_horizon="auto": `RECENCY_LEVEL_OFF_PER_PAIR` episodes per state-action pair, divided by the recency."""
+    return RECENCY_LEVEL_OFF_PER_PAIR * n_pairs / max(recency, 1)
+
 
 class RecencyClock:
-    """The weight of the returns of a batch: (t / t_ref) ** recency, t = episodes seen so far by the algorithm.
+    """The weight of the returns of a batch: (tau / t_ref) ** recency, tau = t / (1 + t / horizon), t = episodes
+    seen so far by the algorithm (tau = t without a horizon); see the module docstring.
 
-    Weighting by the time a return arrives, not by how many returns the entry already has, lets the returns of
-    early policies fade even for actions that exploration rarely samples once they are no longer greedy.
-    recency = 0 gives every return weight 1: the plain sample average.
+    :param recency: the exponent; 0 gives every return weight 1
+    :param horizon: the number of episodes at which the clock levels off (None: never)
     """
 
-    def __init__(self, recency: int) -> None:
-        self.recency = int(recency)
+    def __init__(self, recency: int, horizon: float | None = None) -> None:
         self.t_ref = 1.0
+        self.configure(recency, horizon)
 
-    def weight(self, episodes_seen: int, weight_tables: list[np.ndarray]) -> float:
+    def configure(self, recency: int, horizon: float | None) -> None:
+        """Weigh from now on with this recency and horizon (a clock saved by an older version gets its horizon)."""
+        self.recency = int(recency)
+        self.horizon = None if horizon is None else float(horizon)
+
+    def time(self, episodes_seen: float) -> float:
+        """tau of the clock after `episodes_seen` episodes (at least 1)."""
+        t = float(max(episodes_seen, 1))
+        horizon = getattr(self, "horizon", None)
+        return t if horizon is None else t / (1.0 + t / horizon)
+
+    def weight(self, episodes_seen: float, weight_tables: list[np.ndarray]) -> float:
         """The current weight; rescales `weight_tables` in place (and t_ref) before it could overflow."""
         if self.recency == 0:
             return 1.0
-        weight = (max(episodes_seen, 1) / self.t_ref) ** self.recency
+        tau = max(self.time(episodes_seen), 1.0)
+        weight = (tau / self.t_ref) ** self.recency
         if weight > _MAX_WEIGHT:
             for table in weight_tables:
                 table /= weight
-            self.t_ref = float(max(episodes_seen, 1))
+            self.t_ref = tau
             weight = 1.0
         return weight
 

@@ -21,15 +21,15 @@ from sb3_mc.common.time_limits import AUTO_STEPS_PER_STATE
 __all__ = [
     "GAMMA_MIN",
     "HyperparameterError",
-    "check_averaging",
-    "check_common_hyperparameters",
+    "check_alpha",
     "check_epsilon",
     "check_finite",
-    "check_flag",
     "check_integer",
     "check_max_episode_steps",
     "check_non_negative",
     "check_path_or_none",
+    "check_recency",
+    "check_recency_horizon",
     "check_seed",
     "check_unit_interval",
     "check_verbose",
@@ -104,13 +104,6 @@ def check_integer(name: str, value: Any, low: int = 1, high: int | None = None, 
     return number
 
 
-def check_flag(name: str, value: Any) -> bool:
-    """True or False (numpy bools too); 0, 1, "no" and None are refused, not read as flags."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise HyperparameterError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
-
-
 def check_seed(value: Any) -> int | None:
     """None or a non-negative integer below 2**32 (what NumPy's generators take)."""
     return check_integer("seed", value, low=0, high=2**32 - 1, none_ok=True)
@@ -132,29 +125,32 @@ def check_path_or_none(name: str, value: Any) -> str | None:
     raise HyperparameterError(f"{name} must be None or a folder path (str or os.PathLike), got {value!r}")
 
 
-def check_common_hyperparameters(
-    gamma: float, first_visit: Any, max_episode_steps: Any, episodes_per_update: Any
-) -> None:
-    """Validate the hyperparameters every tabular Monte Carlo algorithm takes; ValueError names the bad one."""
-    check_unit_interval("gamma", gamma, low_open=False, low=GAMMA_MIN)
-    check_flag("first_visit", first_visit)
-    check_max_episode_steps(max_episode_steps)
-    check_integer("episodes_per_update", episodes_per_update, none_ok=True)
+def check_alpha(alpha: Any) -> float | None:
+    """None (weighted sample averages) or a constant step size in (0, 1]."""
+    return None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
 
 
-def check_averaging(alpha: Any, recency: Any, auto_ok: bool = False) -> tuple[float | None, int | str]:
-    """alpha: None or a constant step size in (0, 1]; recency: an integer 0..20 (or "auto" where `auto_ok`).
-
-    Returned normalised."""
-    alpha = None if alpha is None else check_unit_interval("alpha", alpha, low_open=True)
-    if auto_ok and isinstance(recency, str) and recency == "auto":
-        return alpha, recency
+def check_recency(recency: Any) -> int | str:
+    """An integer 0..20 or "auto" (see `sb3_mc.common.averaging`)."""
+    if isinstance(recency, str) and recency == "auto":
+        return recency
     if isinstance(recency, (bool, np.bool_)) or not isinstance(recency, (int, np.integer)) or not 0 <= recency <= 20:
-        also = " or 'auto' (from the number of state-action pairs)" if auto_ok else ""
         raise HyperparameterError(
-            f"recency must be an integer from 0 (plain sample averages) to 20{also}, got {recency!r}"
+            "recency must be an integer from 0 (plain sample averages) to 20 or 'auto' (from the number of "
+            f"state-action pairs), got {recency!r}"
         )
-    return alpha, int(recency)
+    return int(recency)
+
+
+def check_recency_horizon(value: Any) -> float | str | None:
+    """None (the recency clock never levels off), "auto", or a number of episodes > 0."""
+    if value is None or (isinstance(value, str) and value == "auto"):
+        return value
+    allowed = "None (never level off), 'auto' or a number of episodes > 0"
+    number = _number("recency_horizon", value, allowed)
+    if not (number > 0.0 and math.isfinite(number)):
+        raise HyperparameterError(f"recency_horizon must be {allowed}, got {value!r}")
+    return number
 
 
 def check_epsilon(epsilon: Any) -> float | Callable[[float], float]:

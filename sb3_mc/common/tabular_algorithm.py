@@ -8,52 +8,47 @@ episodes that continue across `learn` calls follow SB3's conventions.
 from __future__ import annotations
 
 import inspect
-import os
 import sys
 import time
-import zipfile
-from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
-from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_mc.common.atomic import atomic_path
-from sb3_mc.common.averaging import RecencyClock
-from sb3_mc.common.env_identity import env_identity, warn_if_other_env
+from envs.checks import check_flag
+from sb3_mc.common.arguments import check_construction_arguments, check_env_spaces
+from sb3_mc.common.averaging import RecencyClock, auto_horizon, auto_recency
 from sb3_mc.common.env_ids import qualified_id
+from sb3_mc.common.episode_cuts import LongEpisodeCuts
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
-from sb3_mc.common.exploring_starts import (
-    make_env,
-    random_starts_while_learning,
-    starts_only_while_learning,
-)
+from sb3_mc.common.exploring_starts import make_env, random_starts_while_learning, starts_only_while_learning
 from sb3_mc.common.hyperparameters import (
+    GAMMA_MIN,
     HyperparameterError,
-    check_common_hyperparameters,
-    check_flag,
     check_integer,
     check_max_episode_steps,
-    check_path_or_none,
+    check_recency,
+    check_recency_horizon,
     check_seed,
-    check_verbose,
+    check_unit_interval,
 )
 from sb3_mc.common.interrupts import InterruptGuard, deferred_interrupts, shielded
+from sb3_mc.common.nonfinite_rewards import NonfiniteRewards, check_nonfinite_rewards
 from sb3_mc.common.observation_check import checked
+from sb3_mc.common.persistence import Persistence
+from sb3_mc.common.random_streams import algorithm_stream, global_seed, policy_stream
 from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
-from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces, copy_observations, set_observation
+from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 from sb3_mc.common.time_limits import episode_cut
 from sb3_mc.common.user_warnings import warn
+
+__all__ = ["TabularMonteCarlo", "algorithm_stream", "global_seed", "policy_stream", "update_rule"]
 
 SelfTabular = TypeVar("SelfTabular", bound="TabularMonteCarlo")
 
@@ -90,117 +85,6 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
     return min(int(n_envs * WAIT_FRACTION), MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
 
 
-def _zip_path(path: Any) -> Path | None:
-    """Where SB3's save writes for a path (".zip" added to a name without a suffix); None for a file object or a
-    folder (SB3 handles those itself)."""
-    if not isinstance(path, (str, os.PathLike)):
-        return None
-    target = Path(os.fspath(path))
-    if target.suffix == "":
-        target = Path(f"{target}.zip")
-    return None if target.is_dir() else target
-
-
-def check_construction_arguments(
-    algorithm: type,
-    policy: Any,
-    env: Any,
-    policy_kwargs: Any,
-    stats_window_size: Any,
-    tensorboard_log: Any,
-    verbose: Any,
-    seed: Any,
-    device: Any,
-) -> None:
-    """Check what SB3's BaseAlgorithm takes before it sees it (it would raise TypeErrors, or accept nonsense)."""
-    aliases = getattr(algorithm, "policy_aliases", {})
-    if isinstance(policy, str):
-        if aliases and policy not in aliases:
-            raise HyperparameterError(f"policy {policy!r} is unknown; {algorithm.__name__} takes {sorted(aliases)}")
-    elif not (isinstance(policy, type) and issubclass(policy, BasePolicy)):
-        names = ", ".join(repr(name) for name in aliases) or "a policy class"
-        raise HyperparameterError(f"policy must be {names} or its class, got {policy!r}")
-    if not (env is None or isinstance(env, (str, gym.Env, VecEnv))):
-        raise HyperparameterError(
-            f"env must be a Gymnasium env, an env id or an SB3 VecEnv, got {type(env).__name__} {env!r}"
-        )
-    if policy_kwargs is not None and not isinstance(policy_kwargs, dict):
-        raise HyperparameterError(f"policy_kwargs must be None or a dict, got {policy_kwargs!r}")
-    if policy_kwargs and "epsilon" in policy_kwargs and algorithm._offers_epsilon():
-        name = algorithm.__name__
-        raise HyperparameterError(
-            f"policy_kwargs epsilon would be overridden by {name}'s own epsilon, which both learning and "
-            f"predict(deterministic=False) use: pass {name}(..., epsilon={policy_kwargs['epsilon']!r}) instead"
-        )
-    check_integer("stats_window_size", stats_window_size, low=1)
-    check_path_or_none("tensorboard_log", tensorboard_log)
-    check_verbose(verbose)
-    check_seed(seed)
-    check_device(device)
-
-
-def check_device(device: Any) -> None:
-    """A device torch knows ("auto" too); the tables live on the CPU whatever it is (a warning says so)."""
-    if isinstance(device, str) and device == "auto":
-        return
-    try:
-        th.device(device)
-    except (RuntimeError, TypeError, ValueError):
-        raise HyperparameterError(f"device must be 'cpu', 'auto' or another torch device, got {device!r}") from None
-
-
-def _check_env_spaces(env: Any) -> None:
-    if env is None or isinstance(env, str):
-        return
-    check_tabular_spaces(env.observation_space, env.action_space)
-
-
-def _saved_by(path: Any) -> tuple[str | None, str | None]:
-    """(the algorithm class a saved model names by its `_saved_by` mark, the policy class of an SB3 model saved by
-    another library), each None where it does not apply: unmarked (saved before models were marked), or unreadable
-    here (`load` then says what is wrong). A file object is put back where it was."""
-    position = path.tell() if hasattr(path, "seek") and hasattr(path, "tell") else None
-    if position is None and not isinstance(path, (str, os.PathLike)):
-        return None, None
-    try:
-        data, _, _ = load_from_zip_file(path, load_data=True, verbose=0)
-    except Exception:  # a missing or damaged file: load() reports it
-        return None, None
-    finally:
-        if position is not None:
-            path.seek(position)
-    if not isinstance(data, dict):
-        return None, None
-    name = data.get("_saved_by")
-    policy = data.get("policy_class")
-    module = getattr(policy, "__module__", "")
-    foreign = (
-        f"{module}.{policy.__qualname__}" if isinstance(policy, type) and not module.startswith("sb3_mc") else None
-    )
-    return (name if isinstance(name, str) else None), foreign
-
-
-def _a(name: str) -> str:
-    """`name` with its article: "a MonteCarloControl", "an OffPolicyMonteCarloControl"."""
-    return f"{'an' if name[:1] in 'AEIOU' else 'a'} {name}"
-
-
-def algorithm_stream(seed: int) -> np.random.SeedSequence:
-    """The algorithm's own random stream for `seed`: apart from `default_rng(seed)`, which the native VecEnvs
-    (and any env seeded alike) use, so that exploration is never the env's own noise drawn a second time."""
-    return np.random.SeedSequence(seed, spawn_key=(0,))
-
-
-def policy_stream(seed: int) -> np.random.SeedSequence:
-    """The policy's stream for `seed` (its stochastic `predict`), apart from the env's and the algorithm's."""
-    return np.random.SeedSequence(seed, spawn_key=(1,))
-
-
-def global_seed() -> int:
-    """A seed drawn from NumPy's global generator (what SB3's global `set_random_seed` seeds)."""
-    return int(np.random.randint(0, 2**31 - 1))
-
-
 def logger_is_read(logger: Logger) -> bool:
     """Whether anything sees what is recorded: an output format, or a Logger subclass with its own record or dump.
 
@@ -211,7 +95,7 @@ def logger_is_read(logger: Logger) -> bool:
     return bool(logger.output_formats) or cls.record is not Logger.record or cls.dump is not Logger.dump
 
 
-class TabularMonteCarlo(BaseAlgorithm):
+class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, BaseAlgorithm):
     """Base of the tabular Monte Carlo algorithms (not used directly).
 
     Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and
@@ -234,6 +118,8 @@ class TabularMonteCarlo(BaseAlgorithm):
         episodes_per_update: int | None = None,
         exploring_starts: bool = False,
         nonfinite_rewards: str = "raise",
+        recency: int | str = 0,
+        recency_horizon: float | str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -248,7 +134,9 @@ class TabularMonteCarlo(BaseAlgorithm):
         self.max_episode_steps = max_episode_steps
         self.episodes_per_update = episodes_per_update
         self.nonfinite_rewards = nonfinite_rewards
-        self._check_hyperparameters()
+        self.recency, self.recency_horizon = recency, recency_horizon
+        self._checked_hyperparameters()
+        self._hyperparameters_fresh = _init_setup_model  # _setup_model, next, need not check them again
         check_construction_arguments(
             type(self), policy, env, policy_kwargs, stats_window_size, tensorboard_log, verbose, seed, device
         )
@@ -263,7 +151,7 @@ class TabularMonteCarlo(BaseAlgorithm):
         if isinstance(env, str):
             env = make_env(qualified_id(env), exploring_starts=exploring_starts)
             env = starts_only_while_learning(env)
-        _check_env_spaces(env)
+        check_env_spaces(env)
         if isinstance(env, gym.Env):
             env = checked(env)
         super().__init__(
@@ -302,26 +190,34 @@ class TabularMonteCarlo(BaseAlgorithm):
 
     # ------------------------------------------------------------------------------------- set-up
     def _check_hyperparameters(self) -> None:
-        """Check the hyperparameters as they are now and normalise them (subclasses add theirs).
-
-        Called at construction, by `_setup_model` (after `load` has applied `custom_objects` and keyword
-        arguments) and at the start of every `learn`, so that a value changed in between is checked and used.
-        """
-        check_common_hyperparameters(self.gamma, self.first_visit, self.max_episode_steps, self.episodes_per_update)
-        self.gamma = float(self.gamma)
-        self.first_visit = bool(self.first_visit)
-        self.learn_from_truncated = check_flag("learn_from_truncated", self.learn_from_truncated)
+        """Check the hyperparameters as they are now and normalise them (subclasses add theirs)."""
+        self.gamma = check_unit_interval("gamma", self.gamma, low_open=False, low=GAMMA_MIN)
+        self.first_visit = check_flag(self.first_visit, "first_visit")
         self.max_episode_steps = check_max_episode_steps(self.max_episode_steps)
         self.episodes_per_update = check_integer("episodes_per_update", self.episodes_per_update, none_ok=True)
-        if self.nonfinite_rewards not in ("raise", "skip"):
-            raise HyperparameterError(
-                f"nonfinite_rewards must be 'raise' (refuse a NaN or infinite reward) or 'skip' (do not learn from "
-                f"its episode), got {self.nonfinite_rewards!r}"
-            )
+        self.learn_from_truncated = check_flag(self.learn_from_truncated, "learn_from_truncated")
+        self.nonfinite_rewards = check_nonfinite_rewards(self.nonfinite_rewards)
+        self.recency = check_recency(self.recency)
+        self.recency_horizon = check_recency_horizon(self.recency_horizon)
+
+    def _checked_hyperparameters(self) -> None:
+        """`_check_hyperparameters`, every refusal a `HyperparameterError` (`load` passes those on as they are).
+
+        Called at construction, by `_setup_model` (after `load` has applied `custom_objects` and keyword
+        arguments), at the start of every `learn` and by `save`, so that a value changed in between is checked
+        and used.
+        """
+        try:
+            self._check_hyperparameters()
+        except HyperparameterError:
+            raise
+        except ValueError as error:  # the checks shared with the envs (envs.checks) raise plain ValueErrors
+            raise HyperparameterError(str(error)) from error
 
     def _setup_common(self) -> None:
-        """What every subclass's `_setup_model` needs: the state indexer and a random generator."""
-        self._check_hyperparameters()
+        """What every subclass's `_setup_model` needs: the state indexer, the recency clock, a random generator."""
+        if not self.__dict__.pop("_hyperparameters_fresh", False):
+            self._checked_hyperparameters()
         self.indexer = StateIndexer(self.observation_space)
         self.n_states = self.indexer.n_states
         self.n_actions = int(self.action_space.n)
@@ -331,13 +227,35 @@ class TabularMonteCarlo(BaseAlgorithm):
         self._truncation_key = "TimeLimit.truncated"
         if getattr(self, "_clock", None) is None:
             self._clock = RecencyClock(self.recency_in_use)
-        self._clock.recency = self.recency_in_use
+        self._set_clock()
         self.set_random_seed(self.seed)
 
+    # ------------------------------------------------------------------------------------- recency
     @property
     def recency_in_use(self) -> int:
-        """The exponent of the recency weights: the algorithm's `recency` (0 if it has none)."""
-        return int(getattr(self, "recency", 0))
+        """The exponent of the recency weights: `recency`, or what "auto" makes of this env's state-action pairs."""
+        if self.recency == "auto":
+            return auto_recency(self.n_states * self.n_actions)
+        return int(self.recency)
+
+    @property
+    def recency_horizon_in_use(self) -> float | None:
+        """The episodes at which the recency clock levels off: `recency_horizon`, or what "auto" makes of it."""
+        if self.recency_horizon == "auto":
+            return auto_horizon(self.n_states * self.n_actions, self.recency_in_use)
+        return None if self.recency_horizon is None else float(self.recency_horizon)
+
+    def _set_clock(self) -> None:
+        """Weigh with the recency and horizon set now (a value set since the last learn weighs from now on)."""
+        self._clock.configure(self.recency_in_use, self.recency_horizon_in_use)
+
+    def _clock_time(self) -> float:
+        """The recency clock's time now (see `sb3_mc.common.averaging`)."""
+        return self._clock.time(self._episodes_seen)
+
+    def _recency_weight(self, weight_tables: list[np.ndarray]) -> float:
+        """The weight of the returns of the batch being learnt (it may rescale `weight_tables`, see `RecencyClock`)."""
+        return self._clock.weight(self._episodes_seen, weight_tables)
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """SB3's set_random_seed, which also reseeds this algorithm's generator and its policy's.
@@ -351,126 +269,6 @@ class TabularMonteCarlo(BaseAlgorithm):
         policy = getattr(self, "policy", None)
         if hasattr(policy, "seed"):
             policy.seed(policy_stream(seed))
-
-    def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "_log",
-            "_at_start",
-            "_rng",
-            "indexer",
-            "_block_u",
-            "_block_a",
-            "_start_watch",
-            "_poisoned",
-        ]
-
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """SB3's set_env; with `force_reset=False` the running episodes go on in the (same) env. An env known to be
-        another one than the model learnt on (another layout or env id with the same spaces) gets a warning, as in
-        `load`."""
-        _check_env_spaces(env)
-        had = (env_identity(self.env) if self.env is not None else None) or getattr(self, "_env_identity", None)
-        super().set_env(checked(env) if isinstance(env, gym.Env) else env, force_reset=force_reset)
-        if self.num_timesteps > 0:  # a model that has learnt nothing yet is not another env's
-            warn_if_other_env(had, self.env, "the model", into="is set to")
-        if force_reset or self._log is None or self._log.n_envs != self.env.num_envs:
-            self._log = None
-
-    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """SB3's save, written atomically, with the env's identity and the steps of the running episodes.
-
-        The zip is written to a temporary file beside `path` and renamed over it, so a save that fails half-way
-        (a full disk, Ctrl-C) leaves the previous model whole, and a concurrent `load` never sees a part of one.
-        The running episodes let `load(..., force_reset=False)` go on; the identity (the grid's layout, or the
-        env id and kwargs) lets `load` warn when the model is put into another env with the same spaces.
-        Hyperparameters set since the last `learn` are checked first: a bad one raises before any file is written.
-        """
-        self._check_hyperparameters()  # a value set since the last learn that load() would refuse: no file
-        keep = self._log is not None and self._last_obs is not None and not self._log.n_pending
-        self._running_episodes = self._log.running() if keep else None
-        self._env_identity = env_identity(self.env) or getattr(self, "_env_identity", None)
-        self._saved_by = type(self).__name__  # SB3 builds `cls` in load, so the class is checked from this mark
-        try:
-            target = _zip_path(path)
-            if target is None:
-                super().save(path, exclude=exclude, include=include)
-            else:
-                with atomic_path(target) as temporary:
-                    super().save(temporary, exclude=exclude, include=include)
-        finally:
-            del self._running_episodes
-
-    @classmethod
-    def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
-        """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
-        check_device(device)  # the tables live on the CPU, but a device that does not exist is a mistake
-        saved_by, foreign_policy = _saved_by(path)
-        if saved_by is not None and saved_by != cls.__name__:
-            raise ValueError(f"{path} holds {_a(saved_by)}, not {_a(cls.__name__)}: load it with {saved_by}.load")
-        if foreign_policy is not None:
-            raise ValueError(
-                f"{path} holds a model of another algorithm (its policy is {foreign_policy}), not {_a(cls.__name__)}: "
-                "load it with that algorithm's load, e.g. PPO.load or DQN.load"
-            )
-        if isinstance(env, str):
-            env = cls._env_for_load(path, env)
-        if isinstance(env, gym.Env):
-            env = checked(env)
-        try:
-            model = super().load(path, env=env, device="cpu", **kwargs)
-        except (FileNotFoundError, HyperparameterError):
-            raise
-        except ValueError as error:
-            if "spaces do not match" in str(error):
-                raise ValueError(f"cannot load {path} into this env: {error}") from error
-            raise ValueError(f"{path} is not a saved {cls.__name__} model: {error}") from error
-        except (
-            zipfile.BadZipFile,
-            KeyError,
-            RuntimeError,
-            EOFError,
-            TypeError,
-            AttributeError,
-            AssertionError,
-        ) as error:
-            raise ValueError(
-                f"{path} is not a readable {cls.__name__} model ({type(error).__name__}: {error})"
-            ) from error
-        if not isinstance(model, cls):
-            raise ValueError(f"{path} holds {_a(type(model).__name__)}, not {_a(cls.__name__)}")
-        if env is not None:
-            warn_if_other_env(getattr(model, "_env_identity", None), model.env, path)
-        model._resume_running_episodes()
-        return model
-
-    def _resume_running_episodes(self) -> None:
-        """After `load(..., force_reset=False)`: the saved running episodes go on in the env as it was left."""
-        running = self.__dict__.pop("_running_episodes", None)
-        if running is None or self._last_obs is None or self.env is None:
-            return
-        if getattr(self.env.unwrapped, "was_reset", True) is False:
-            raise ValueError(
-                f"load(..., force_reset=False) goes on with the saved running episodes in the env they ran in, but "
-                f"this {type(self.env.unwrapped).__name__} was never reset, so its copies are not where those episodes "
-                "were: pass that same env, or load with force_reset=True (the default) to start new episodes"
-            )
-        if len(running["lengths"]) != self.env.num_envs:
-            self._last_obs = None  # another number of envs: start afresh
-            return
-        self._log = self.log_class.restore(running)
-        starts = getattr(self, "_last_episode_starts", None)
-        self._at_start = np.ones(self.env.num_envs, dtype=bool) if starts is None else np.asarray(starts, dtype=bool)
-
-    @classmethod
-    def _env_for_load(cls, path: Any, env_id: str) -> Any:
-        """Make the env of an id for `load`, with random starts if the saved model used exploring starts."""
-        try:
-            data, _, _ = load_from_zip_file(path, load_data=True)
-        except Exception:  # an unreadable file is reported by load() itself
-            data = None
-        exploring = bool(data and data.get("exploring_starts"))
-        return starts_only_while_learning(make_env(env_id, exploring_starts=exploring))
 
     def predict(
         self,
@@ -544,8 +342,8 @@ class TabularMonteCarlo(BaseAlgorithm):
             raise ValueError("this model has no env: pass one to the constructor, to load(), or call set_env()")
         total_timesteps = check_integer("total_timesteps", total_timesteps, low=0)
         log_interval = check_integer("log_interval", log_interval, low=1, none_ok=True)
-        self._check_hyperparameters()
-        self._clock.recency = self.recency_in_use  # a recency set since the last learn weighs from now on
+        self._checked_hyperparameters()
+        self._set_clock()
         tb_log_name = tb_log_name or type(self).__name__
         # a Ctrl-C from here on waits for a consistent state; an env made from an id starts at random only here
         with deferred_interrupts() as interrupts, random_starts_while_learning(self.env):
@@ -668,42 +466,6 @@ class TabularMonteCarlo(BaseAlgorithm):
             or (log.due is not None and log.t >= log.due)
         )
 
-    def _nonfinite_rewards(self, rewards: np.ndarray, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """A NaN or infinite reward: refuse it where it enters (the tables stay as they are), or skip its episode.
-
-        As SB3's VecCheckNan does, the error names where it came from: the env, its state, the action and the
-        step of the episode. With `nonfinite_rewards="skip"` the episode is not learnt from, with a warning.
-        """
-        bad = np.flatnonzero(~np.isfinite(rewards))
-        i = int(bad[0])
-        step = int(self._log.lengths()[i]) + 1
-        action = int(actions[i]) + self._action_start
-        state = self.indexer.observation(int(states[i]))
-        where = (
-            f"env {i} returned the reward {float(rewards[i])!r} at step {step} of an episode, after action {action} "
-            f"in state {state!r} ({bad.size} env(s) did)"
-        )
-        if self.nonfinite_rewards == "raise":
-            raise ValueError(
-                f"{where}: a non-finite reward would make every value of the episode non-finite for good; nothing "
-                "of this episode was learnt. Fix the env, or pass nonfinite_rewards='skip' to learn without such "
-                "episodes"
-            )
-        if not self._nonfinite_warned:
-            self._nonfinite_warned = True
-            warn(f"{where}: its episode is not learnt from (nonfinite_rewards='skip')")
-        self._poisoned[bad] = True
-        return np.where(np.isfinite(rewards), rewards, 0.0).astype(rewards.dtype, copy=False)
-
-    def _drop_poisoned(self, envs: np.ndarray, truncated: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Forget the ending episodes that had a non-finite reward; the others, with their truncation flags."""
-        poisoned = self._poisoned[envs]
-        if not poisoned.any():
-            return envs, truncated
-        self._log.drop(envs[poisoned])
-        self._poisoned[envs[poisoned]] = False
-        return envs[~poisoned], truncated[~poisoned]
-
     def _update(self, callback: BaseCallback) -> None:
         """Learn from the pending episodes: the end of one SB3 rollout and the start of the next."""
         callback.on_rollout_end()
@@ -715,62 +477,6 @@ class TabularMonteCarlo(BaseAlgorithm):
         if self._log is not None and self._log.n_pending:
             with shielded():
                 self._learn_from(*self._log.pop_pending())
-
-    def _cut_long_episodes(self, limit: int, new_obs: Any) -> tuple[np.ndarray, Any]:
-        """End running episodes of `limit` steps as truncated there (for `_run` to learn from at once), and start
-        new episodes in their envs.
-
-        The envs are reset one by one where the VecEnv allows it (`env_method("reset")`: DummyVecEnv,
-        SubprocVecEnv), so that a start-randomising env starts anew; elsewhere the env goes on from where it is.
-        Either way the next step is an episode start for action selection (with exploring starts its action is
-        random), which breaks the loop of a deterministic greedy policy. Returns (mask of the envs cut, the
-        observations with the reset envs' first ones).
-        """
-        envs = np.flatnonzero(self._log.lengths() >= limit)
-        if not self._long_episode_warned:
-            self._long_episode_warned = True
-            warn(
-                f"{type(self).__name__}: an episode has run {limit} steps without ending (the env has no time limit "
-                "of its own and the policy loops): it is learnt from as an episode truncated there, and the env "
-                "starts a new one. This is expected early in training; to choose the cut, give the env a time limit "
-                "(gym.make(id, max_episode_steps=N), gymnasium.wrappers.TimeLimit, or on the command line --env-kwargs "
-                "'{\"max_episode_steps\": N}') or set the algorithm's max_episode_steps",
-            )
-        self._episodes_seen += envs.size
-        kept, truncated = self._drop_poisoned(envs, np.ones(envs.size, dtype=bool))
-        self._log.end(kept, truncated)
-        new_obs = self._reset_envs(envs, new_obs)
-        cut = np.zeros(self._log.n_envs, dtype=bool)
-        cut[envs] = True
-        return cut, new_obs
-
-    def _reset_envs(self, envs: np.ndarray, obs: Any) -> Any:
-        """Reset single envs of the VecEnv where it allows it; the observations with their new first ones."""
-        if not self._can_reset_envs:
-            return obs
-        try:
-            results = self.env.env_method("reset", indices=envs.tolist())
-        except (AttributeError, NotImplementedError, TypeError, ValueError):
-            self._can_reset_envs = False
-            return obs
-        obs = copy_observations(obs)
-        for i, result in zip(envs.tolist(), results, strict=True):
-            first = result[0] if isinstance(result, tuple) and len(result) == 2 else result
-            set_observation(obs, i, first)
-        return obs
-
-    def _warn_if_truncations_dropped(self, episodes: int) -> None:
-        """Once per model: most episodes of a `learn` were cut and, with learn_from_truncated=False, thrown away."""
-        dropped = self._truncated_dropped
-        if getattr(self, "_truncations_warned", False) or dropped == 0 or 2 * dropped < episodes:
-            return
-        self._truncations_warned = True
-        warn(
-            f"{type(self).__name__}: {dropped} of the {episodes} episodes of this learn() were cut by a time limit "
-            f"and, with learn_from_truncated=False, not learnt from ({int(self.visited.sum())} of {self.n_states} "
-            "states visited so far). Set learn_from_truncated=True to learn from them as if they had ended where "
-            "they were cut, or give the env a longer time limit"
-        )
 
     def _learn_from(self, batch: EpisodeBatch, truncated: np.ndarray) -> None:
         if not self.learn_from_truncated and truncated.any():

@@ -11,6 +11,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from envs.memory import check_fits
 from sb3_mc.common.hyperparameters import check_finite, check_unit_interval
+from sb3_mc.common.saved_tables import SavedTableKeys
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 from sb3_mc.common.user_warnings import warn
 
@@ -18,14 +19,15 @@ from sb3_mc.common.user_warnings import warn
 TABLE_BYTES_PER_PAIR = 24
 
 
-class TabularPolicy(BasePolicy):
+class TabularPolicy(SavedTableKeys, BasePolicy):
     """A Q table (n_states x n_actions, float64), visit counts and the greedy action of every state.
 
     Beside the counts it keeps the total weight of the returns averaged into each entry (see `recency`).
 
-    All three are registered buffers, so they travel in the policy's `state_dict`: SB3's `save`/`load`,
-    `get_parameters`/`set_parameters` and `policy.save` carry them. The tables stay on the CPU and are
-    also reachable as numpy views (`q_values`, `counts`, `greedy`) that share their memory.
+    They are torch buffers (`q_tensor`, `weight_tensor`, `count_tensor`, `greedy_tensor`), so they travel in the
+    policy's `state_dict` (under the keys `q_table`, `weight_table`, `visit_counts`, `greedy_actions`): SB3's
+    `save`/`load`, `get_parameters`/`set_parameters` and `policy.save` carry them. The tables stay on the CPU and
+    are also reachable as numpy views (`q_values`, `weights`, `counts`, `greedy`) that share their memory.
 
     The greedy action is kept as a table of its own, updated by the algorithm after each batch of
     episodes, so that ties are broken once and reproducibly rather than anew at every call.
@@ -35,6 +37,13 @@ class TabularPolicy(BasePolicy):
     :param epsilon: probability of a uniformly random action when `predict(deterministic=False)`
     :param q_init: initial value of every Q entry
     """
+
+    SAVED_KEYS = {
+        "q_tensor": "q_table",
+        "weight_tensor": "weight_table",
+        "count_tensor": "visit_counts",
+        "greedy_tensor": "greedy_actions",
+    }
 
     def __init__(
         self,
@@ -65,29 +74,29 @@ class TabularPolicy(BasePolicy):
         self.action_start = int(action_space.start)
         self.epsilon = epsilon
         self.q_init = q_init
-        self.register_buffer("q_table", th.full((self.n_states, self.n_actions), self.q_init, dtype=th.float64))
-        self.register_buffer("weight_table", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
-        self.register_buffer("visit_counts", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
-        self.register_buffer("greedy_actions", th.zeros(self.n_states, dtype=th.int64))
+        self.register_buffer("q_tensor", th.full((self.n_states, self.n_actions), self.q_init, dtype=th.float64))
+        self.register_buffer("weight_tensor", th.zeros((self.n_states, self.n_actions), dtype=th.float64))
+        self.register_buffer("count_tensor", th.zeros((self.n_states, self.n_actions), dtype=th.int64))
+        self.register_buffer("greedy_tensor", th.zeros(self.n_states, dtype=th.int64))
         self._rng = np.random.default_rng(int(np.random.randint(0, 2**31 - 1)))  # NumPy's global seed reaches it
         self._unvisited_warned = False
 
     # ------------------------------------------------------------------------------- numpy views
     @property
     def q_values(self) -> np.ndarray:
-        return self.q_table.numpy()
+        return self.q_tensor.numpy()
 
     @property
     def weights(self) -> np.ndarray:
-        return self.weight_table.numpy()
+        return self.weight_tensor.numpy()
 
     @property
     def counts(self) -> np.ndarray:
-        return self.visit_counts.numpy()
+        return self.count_tensor.numpy()
 
     @property
     def greedy(self) -> np.ndarray:
-        return self.greedy_actions.numpy()
+        return self.greedy_tensor.numpy()
 
     @property
     def visited(self) -> np.ndarray:

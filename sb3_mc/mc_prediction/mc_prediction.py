@@ -13,11 +13,17 @@ import numpy as np
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from envs.checks import check_flag
 from sb3_mc.common.averaging import accumulate
-from sb3_mc.common.behaviour import ActionProbabilities, ImportanceRatios, action_probabilities, check_action_array
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.hyperparameters import HyperparameterError, check_averaging, check_flag
+from sb3_mc.common.hyperparameters import HyperparameterError, check_alpha
 from sb3_mc.common.importance_sampling import ESTIMATORS, WEIGHTED_ESTIMATORS, importance_samples, weighted_average
+from sb3_mc.common.policy_probabilities import (
+    ActionProbabilities,
+    ImportanceRatios,
+    action_probabilities,
+    check_action_array,
+)
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.mc_prediction.policies import ValueTablePolicy
@@ -48,7 +54,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
     and models for each state when first met; a ValueError names the states and actions). The target is
     then an array of actions or of probabilities, or a model (its deterministic action with
     `deterministic=True`, else its distribution); a callable target returns actions, not probabilities,
-    and is refused. `importance_sampling` chooses the estimator:
+    and is refused. Arrays and "uniform" are saved with the model; a callable or a model is not: give it back
+    with `MonteCarloPrediction.load(path, env, behaviour_policy=...)`. `importance_sampling` chooses the estimator:
 
     - "weighted" (default): V = sum W G / sum W, kept as V(s) and the cumulative weight C(s) with
       V += W / C (G - V). Biased (towards the behaviour's values) early on, but its variance is bounded by the
@@ -66,39 +73,26 @@ class MonteCarloPrediction(TabularMonteCarlo):
       ended an episode stops its later ratios from adding variance. With gamma = 1 they equal "weighted"
       and "ordinary" exactly (allowed, so that a sweep over gamma needs no special case).
 
-    :param policy: the policy to evaluate (array of actions or of probabilities, callable or model)
-    :param env: the environment (a Gymnasium env, an env id, or a VecEnv) with tabular spaces
+    :param policy: the policy to evaluate: an array of actions or of probabilities, a callable or a model
+    :param env: a Gymnasium env, an env id or a VecEnv with tabular spaces
     :param gamma: discount factor in (0, 1]
-    :param first_visit: average the return after the first visit of each state per episode (False: every visit)
-    :param exploring_starts: start episodes in random states so that every state gets an estimate; an env id
-        is made with random starts (the grid worlds' option or `ExploringStarts`). Actions always come from
-        the evaluated policy.
+    :param first_visit: average only the return after each state's first visit per episode (False: every visit)
+    :param exploring_starts: start episodes in random states, so that every state gets an estimate
     :param alpha: None for sample averages, or a constant step size in (0, 1]
-    :param recency: with alpha=None, a return weighs t**recency, t = episodes seen when it arrives; 0 (the default)
-        is the plain sample average, right for a fixed policy whose returns do not change over time
-    :param deterministic: passed to `predict` of an SB3 model being evaluated; off-policy, a model target is its
-        deterministic policy (True) or its action distribution (False)
-    :param behaviour_policy: None (on-policy: the evaluated policy acts), or the policy that acts off-policy:
-        "uniform", an (n_states, n_actions) array of probabilities, a callable from one observation to action
-        probabilities, or a model (see above). Arrays and "uniform" are saved with the model; a callable or
-        model is not: give it back with `MonteCarloPrediction.load(path, env, behaviour_policy=...)`
-    :param importance_sampling: the off-policy estimator: "weighted" (default), "ordinary", "per_decision",
-        "discounting_aware" or "discounting_aware_ordinary" (see above); unused on-policy
-    :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
-    :param max_episode_steps: an episode still running after this many steps is learnt from as truncated and its
-        env starts anew; "auto" (default) cuts only in envs without a time limit of their own, after 2 steps per
-        state (at least 100); None never cuts
-    :param episodes_per_update: average once this many episodes have finished (None: 16, or fewer once they
-        hold 1024 steps; with more than 64 envs, a quarter of the envs' episodes, at most 64, or fewer once the
-        first of them have waited a quarter of their length)
-    :param nonfinite_rewards: what a NaN or infinite reward from the env does: "raise" (default; a ValueError that
-        names the env, state, action and step, before anything of that episode is learnt) or "skip" (its episode is
-        not learnt from, with a warning the first time)
+    :param recency: with alpha=None, returns weigh tau**recency on the recency clock (see `sb3_mc.common.averaging`)
+    :param recency_horizon: episodes at which the recency clock levels off: None (never), "auto" or a number
+    :param deterministic: evaluate an SB3 model's deterministic policy (True) or its action distribution (False)
+    :param behaviour_policy: None (on-policy), or the policy that acts off-policy (see above)
+    :param importance_sampling: the off-policy estimator, one of `ESTIMATORS` (see above); unused on-policy
+    :param learn_from_truncated: learn from episodes cut by a time limit, as if they had ended there
+    :param max_episode_steps: learn from a running episode as truncated after this many steps ("auto", int, None)
+    :param episodes_per_update: learn once this many episodes have finished; None: as `MonteCarloControl`
+    :param nonfinite_rewards: what a NaN or infinite reward does: "raise" or "skip" (its episode)
     :param stats_window_size: episodes averaged for the rollout/ logs
-    :param tensorboard_log: tensorboard log folder
-    :param verbose: 0 silent, 1 logs
-    :param seed: seed of the env and of any randomness here
-    :param device: the tables live on the CPU; "cpu" or "auto"
+    :param tensorboard_log: tensorboard log folder (None: no tensorboard)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: seed of the env and of the sampled actions
+    :param device: "cpu" or "auto" (the tables live on the CPU)
     :param _init_setup_model: build the tables at construction (False when loading)
     """
 
@@ -113,7 +107,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
         first_visit: bool = True,
         exploring_starts: bool = False,
         alpha: float | None = None,
-        recency: int = 0,
+        recency: int | str = 0,
+        recency_horizon: float | str | None = None,
         deterministic: bool = True,
         behaviour_policy: BehaviourPolicy | None = None,
         importance_sampling: str = "weighted",
@@ -137,7 +132,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
                 f"with predict(), got {type(policy).__name__}"
             )
         self.target_policy = None if loading else policy
-        self.alpha, self.recency = alpha, recency
+        self.alpha = alpha
         self.exploring_starts = exploring_starts
         self.deterministic = deterministic
         self.behaviour_policy = behaviour_policy
@@ -152,6 +147,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
             nonfinite_rewards=nonfinite_rewards,
+            recency=recency,
+            recency_horizon=recency_horizon,
             exploring_starts=exploring_starts,
             policy_kwargs=None,
             stats_window_size=stats_window_size,
@@ -167,9 +164,9 @@ class MonteCarloPrediction(TabularMonteCarlo):
 
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
-        self.alpha, self.recency = check_averaging(self.alpha, self.recency)
-        self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
-        self.deterministic = check_flag("deterministic", self.deterministic)
+        self.alpha = check_alpha(self.alpha)
+        self.exploring_starts = check_flag(self.exploring_starts, "exploring_starts")
+        self.deterministic = check_flag(self.deterministic, "deterministic")
         self._check_importance_sampling()
 
     def _check_importance_sampling(self) -> None:
@@ -394,7 +391,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
             return
         returns = discounted_returns(batch.rewards, self.gamma)
         mask = first_visit_mask(batch.states, batch.valid) if self.first_visit else batch.valid
-        weight = self._clock.weight(self._episodes_seen, [self._w])
+        weight = self._recency_weight([self._w])
         accumulate(self._v, self._w, self._n, batch.states[mask], returns[mask], self.alpha, weight)
 
     def _train_off_policy(self, batch: EpisodeBatch) -> None:
@@ -410,7 +407,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
                 "range; nothing of this batch was learnt. Use a behaviour policy closer to the target, or shorter "
                 "episodes (max_episode_steps)"
             )
-        weight = self._clock.weight(self._episodes_seen, [self._w])
+        weight = self._recency_weight([self._w])
         if self.importance_sampling in WEIGHTED_ESTIMATORS:
             weighted_average(self._v, self._w, self._n, keys, weight * weights, weight * weighted_returns)
         else:

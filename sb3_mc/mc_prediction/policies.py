@@ -10,11 +10,15 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from envs.memory import check_fits
+from sb3_mc.common.saved_tables import SavedTableKeys
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 
 
-class ValueTablePolicy(BasePolicy):
-    """V(s) estimates (n_states, float64), the weight behind each and their visit counts, as buffers in the state_dict.
+class ValueTablePolicy(SavedTableKeys, BasePolicy):
+    """V(s) estimates (n_states, float64), the weight behind each and their visit counts, as torch buffers.
+
+    The buffers `value_tensor`, `weight_tensor` and `count_tensor` are saved under the keys `value_table`,
+    `weight_table` and `visit_counts`; `values`, `weights` and `counts` are numpy views of them.
 
     The weight is the (recency-weighted) number of returns on-policy and for ordinary importance sampling, the
     cumulative importance weight C(s) for weighted importance sampling. It holds values, not a way of acting:
@@ -23,6 +27,8 @@ class ValueTablePolicy(BasePolicy):
     :param observation_space: Discrete, MultiDiscrete or Tuple of Discrete
     :param action_space: Discrete
     """
+
+    SAVED_KEYS = {"value_tensor": "value_table", "weight_tensor": "weight_table", "count_tensor": "visit_counts"}
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> None:
         check_tabular_spaces(observation_space, action_space)
@@ -33,28 +39,28 @@ class ValueTablePolicy(BasePolicy):
         super().__init__(observation_space, action_space, normalize_images=False)
         self.indexer = indexer
         self.n_states = self.indexer.n_states
-        self.register_buffer("value_table", th.zeros(self.n_states, dtype=th.float64))
-        self.register_buffer("weight_table", th.zeros(self.n_states, dtype=th.float64))
-        self.register_buffer("visit_counts", th.zeros(self.n_states, dtype=th.int64))
+        self.register_buffer("value_tensor", th.zeros(self.n_states, dtype=th.float64))
+        self.register_buffer("weight_tensor", th.zeros(self.n_states, dtype=th.float64))
+        self.register_buffer("count_tensor", th.zeros(self.n_states, dtype=th.int64))
 
     @property
     def values(self) -> np.ndarray:
-        return self.value_table.numpy()
+        return self.value_tensor.numpy()
 
     @property
     def weights(self) -> np.ndarray:
-        return self.weight_table.numpy()
+        return self.weight_tensor.numpy()
 
     @property
     def counts(self) -> np.ndarray:
-        return self.visit_counts.numpy()
+        return self.count_tensor.numpy()
 
     def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
         raise NotImplementedError("a ValueTablePolicy does not act: use MonteCarloPrediction.predict")
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """V of a tensor of state indices."""
-        return self.value_table[obs.to(th.int64).reshape(-1)]
+        return self.value_tensor[obs.to(th.int64).reshape(-1)]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {"observation_space": self.observation_space, "action_space": self.action_space}

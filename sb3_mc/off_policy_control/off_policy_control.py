@@ -9,76 +9,59 @@ import numpy as np
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from envs.checks import check_flag
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.greedy import greedy_update, random_actions
-from sb3_mc.common.hyperparameters import HyperparameterError, check_averaging, check_flag, check_unit_interval
+from sb3_mc.common.hyperparameters import HyperparameterError, check_unit_interval
+from sb3_mc.common.probability_tables import check_behaviour, cumulative_by_action, epsilon_greedy, sample_actions
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
-from sb3_mc.common.tabular_algorithm import TabularMonteCarlo, global_seed, policy_stream
+from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.mc_control.policies import TabularPolicy
-from sb3_mc.off_policy_control.behaviour import check_behaviour, cumulative, epsilon_greedy, sample_table
 from sb3_mc.off_policy_control.behaviour_log import BehaviourBatch, BehaviourLog
 from sb3_mc.off_policy_control.weights import greedy_steps, importance_weights, tail_mask, weighted_update
 
-# epsilon of the default "epsilon_greedy" behaviour (bench/bench_off_policy_control.py measures the choice).
+#: epsilon of the default "epsilon_greedy" behaviour.
 DEFAULT_EPSILON = 0.1
 
 
 class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
     """Off-policy Monte Carlo control: a greedy target policy learnt from the episodes of a soft behaviour policy.
 
-    As Sutton & Barto's section 5.7: the target policy is greedy with respect to Q; every finished episode's
-    returns are averaged into Q by weighted importance sampling, C(s, a) += W, Q(s, a) += W / C(s, a) (G - Q(s, a)),
-    over the tail of the episode after the last action the greedy policy would not have taken (that step
-    included), with W the product of 1 / b(A_k|S_k) over the later steps. A batch of finished episodes (those that
-    ended together) is learnt from at once: returns, the greedy test of every step, the tails and the weights are
-    array operations over the batch (`sb3_mc.off_policy_control.weights`).
+    As Sutton & Barto's section 5.7: every finished episode's returns are averaged into Q by weighted importance
+    sampling, C(s, a) += W, Q(s, a) += W / C(s, a) (G - Q(s, a)), over the tail of the episode after the last
+    action the greedy policy would not have taken (that step included), W the product of 1 / b(A_k|S_k) over the
+    later steps. A batch of episodes that ended together is learnt from at once, in array operations
+    (`sb3_mc.off_policy_control.weights`). The target of a batch is the greedy table (`greedy_policy`) as it is
+    when the batch is learnt, improved after every batch in the states it touched (exact ties broken at random,
+    seeded): with one episode per batch and `recency=0`, the textbook's algorithm with pi improved at the end of
+    each episode. The behaviour probabilities are those the actions were taken with, recorded at acting time
+    (`BehaviourLog`), since an epsilon-greedy behaviour follows a greedy table that changes while episodes run.
 
-    The greedy policy is a table (`greedy_policy`, what `predict(deterministic=True)` answers), improved after
-    every batch in the states it touched, exact ties in Q broken at random (seeded) as in `MonteCarloControl`. The
-    target of a batch is that table as it is when the batch is learnt (the textbook updates pi(S_t) inside its loop,
-    after each step's update): with a batch of one episode and `recency=0` this is the textbook's algorithm with
-    pi improved at the end of each episode. The behaviour probabilities are those with which the actions were
-    actually taken, recorded at acting time (`BehaviourLog`): an epsilon-greedy behaviour follows a greedy table
-    that changes while an episode runs.
-
-    Why `recency=1`: the target keeps changing, and the returns learnt under early greedy policies (episodes that
-    loop for hundreds of steps, with the large weights of long greedy tails) stay in a plain weighted average for a
-    very long time. Weighting the returns by the time they arrive lets them fade; in the 4x3 world (gamma 1,
-    64 envs, 10 seeds) the plain average (recency=0, the textbook) reached the optimal policy in 7 of 10 seeds
-    within 300,000 episodes, recency=1 in 10 of 10, after a median of about 2,000 episodes (bench/
-    bench_off_policy_control.py, which also shows how epsilon=0.1 was chosen).
-
-    :param policy: "TabularPolicy" (or the class): Q, the cumulative weights C and the counts as torch buffers
-    :param env: the environment (a Gymnasium env, an env id, or a VecEnv) with tabular spaces
-    :param behaviour: the soft policy that acts: "epsilon_greedy" (epsilon-soft with respect to the current greedy
-        policy), "uniform", or an (n_states, n_actions) array of probabilities, each > 0, rows summing to 1
-    :param epsilon: with behaviour="epsilon_greedy", the probability of a uniformly random action, in (0, 1], or an
-        SB3 schedule (callable of progress_remaining) that stays there; None means 0.1. Refused with the other
-        behaviours. `predict(deterministic=False)` acts epsilon-greedily with it; with the other behaviours it is
-        greedy (the behaviour collects data, the greedy policy is what is learnt)
+    :param policy: "TabularPolicy" (or the class): Q, the cumulative weights C and the counts
+    :param env: a Gymnasium env, an env id or a VecEnv with tabular spaces
+    :param behaviour: the soft policy that acts: "epsilon_greedy" (around the current greedy policy), "uniform", or
+        an (n_states, n_actions) array of probabilities, each > 0, rows summing to 1
+    :param epsilon: with behaviour="epsilon_greedy", the probability of a random action, in (0, 1], or an SB3
+        schedule; None means 0.1; refused with the other behaviours (`predict(deterministic=False)` uses it too)
     :param gamma: discount factor in (0, 1]
-    :param exploring_starts: make the first action of every episode uniformly random (the behaviour is soft, so
-        this is not needed; an env id is made with random start states)
-    :param first_visit: learn from the first visit of each state-action pair per episode only (if it lies in the
-        tail); False (default): every visit, as the textbook's algorithm
-    :param recency: each return's importance weight W is also multiplied by t**recency, t = the episodes seen
-        when it arrives, so that the returns learnt under early greedy policies fade (an integer 0-20); 0 is the
-        textbook's weighted average
-    :param learn_from_truncated: learn from episodes cut by a time limit (as if they had ended there)
-    :param max_episode_steps: an episode still running after this many steps is learnt from as truncated there, and
-        its env starts anew; "auto" (default): only in envs without a time limit of their own, after 2 steps per
-        state (at least 100); None never cuts
-    :param episodes_per_update: learn once at least this many episodes have finished since the last update; None
-        means 16, or fewer once their steps add up to 1024; with more than 64 envs, a quarter of the envs'
-        episodes (at most 64), or fewer once the first of them have waited a quarter of their length
-    :param nonfinite_rewards: a NaN or infinite reward from the env: "raise" (default) or "skip" its episode
-    :param policy_kwargs: extra arguments of the policy (`q_init`: initial Q value)
+    :param exploring_starts: make the first action of every episode uniformly random (not needed: the behaviour
+        is soft; an env id is made with random start states)
+    :param first_visit: learn only from each state-action pair's first visit per episode (if it lies in the tail);
+        False: every visit, as the textbook
+    :param recency: each return's weight W is also multiplied by tau**recency on the recency clock: an integer
+        0-20 (0: the textbook's weighted average) or "auto" (see `sb3_mc.common.averaging`)
+    :param recency_horizon: episodes at which the recency clock levels off: None (never), "auto" or a number
+    :param learn_from_truncated: learn from episodes cut by a time limit, as if they had ended there
+    :param max_episode_steps: learn from a running episode as truncated after this many steps and start anew:
+        "auto" (only in envs without a time limit, after 2 steps per state, at least 100), an integer, or None
+    :param episodes_per_update: learn once this many episodes have finished; None: as `MonteCarloControl`
+    :param nonfinite_rewards: what a NaN or infinite reward does: "raise" or "skip" (its episode)
+    :param policy_kwargs: extra arguments of the policy (`q_init`: the initial Q value)
     :param stats_window_size: episodes averaged for the rollout/ logs
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
-    :param verbose: 0 silent, 1 logs
-    :param seed: seed of every random generator involved (env, behaviour)
-    :param device: the tables live on the CPU; "cpu" or "auto"
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: seed of every random generator involved (env, behaviour, tie breaks)
+    :param device: "cpu" or "auto" (the tables live on the CPU)
     :param _init_setup_model: build the tables at construction (False when loading)
     """
 
@@ -95,7 +78,8 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         gamma: float = 1.0,
         exploring_starts: bool = False,
         first_visit: bool = False,
-        recency: int = 1,
+        recency: int | str = 1,
+        recency_horizon: float | str | None = None,
         learn_from_truncated: bool = True,
         max_episode_steps: int | str | None = "auto",
         episodes_per_update: int | None = None,
@@ -111,7 +95,6 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         self.behaviour = behaviour
         self.epsilon = epsilon
         self.exploring_starts = exploring_starts
-        self.recency = recency
         self._reset_batch_stats()
         super().__init__(
             policy=policy,
@@ -122,6 +105,8 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
             max_episode_steps=max_episode_steps,
             episodes_per_update=episodes_per_update,
             nonfinite_rewards=nonfinite_rewards,
+            recency=recency,
+            recency_horizon=recency_horizon,
             exploring_starts=exploring_starts,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
@@ -138,8 +123,7 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
         self.behaviour = check_behaviour(self.behaviour, getattr(self, "n_states", None), getattr(self, "n_actions", 0))
-        self.exploring_starts = check_flag("exploring_starts", self.exploring_starts)
-        _, self.recency = check_averaging(None, self.recency)
+        self.exploring_starts = check_flag(self.exploring_starts, "exploring_starts")
         if isinstance(self.behaviour, str) and self.behaviour == "epsilon_greedy":
             if callable(self.epsilon):
                 for progress in (1.0, 0.5, 0.0):
@@ -152,7 +136,7 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
             )
         else:
             self.exploration_rate = None
-        self._cdf = cumulative(self.behaviour) if isinstance(self.behaviour, np.ndarray) else None
+        self._cdf = cumulative_by_action(self.behaviour) if isinstance(self.behaviour, np.ndarray) else None
         if isinstance(getattr(self, "policy", None), TabularPolicy):
             self.policy.epsilon = self._predict_epsilon()
 
@@ -180,24 +164,7 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
     def _setup_model(self) -> None:
         self._setup_common()
         self.behaviour = check_behaviour(self.behaviour, self.n_states, self.n_actions)
-        self.policy = self.policy_class(self.observation_space, self.action_space, **self.policy_kwargs)
-        self.policy = self.policy.to(self.device)
-        self.policy.seed(policy_stream(self.seed if self.seed is not None else global_seed()))
-        self.policy.epsilon = self._predict_epsilon()
-        self.policy.greedy[:] = random_actions(self._rng, self.n_states, self.n_actions)
-        self._bind_tables()
-
-    def _bind_tables(self) -> None:
-        self._reset_random_block()
-        self._q = self.policy.q_values
-        self._greedy = self.policy.greedy
-        self._q_flat = self._q.reshape(-1)
-        self._c_flat = self.policy.weights.reshape(-1)
-        self._n_flat = self.policy.counts.reshape(-1)
-
-    def set_parameters(self, *args: Any, **kwargs: Any) -> None:
-        super().set_parameters(*args, **kwargs)
-        self._bind_tables()
+        self._setup_q_tables(self._predict_epsilon())
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_cdf"]
@@ -231,7 +198,8 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         """The behaviour's actions; their probabilities are staged in the log for the step about to be taken."""
         uniform, random = self._random_block(states.size)
         if isinstance(self._cdf, np.ndarray):
-            actions, probabilities = sample_table(self.behaviour, self._cdf, states, uniform)
+            actions = sample_actions(self._cdf, states, uniform)
+            probabilities = self.behaviour[states, actions]
         elif self.behaviour == "uniform":
             actions, probabilities = random, np.full(states.size, 1.0 / self.n_actions)
         else:
@@ -270,16 +238,10 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         self._steps_seen += int(batch.lengths.sum())
         self._steps_used += int(keys.size)
         self._weight_sum += float(weights.sum())
-        if self.recency:
-            weights = weights * self._clock.weight(self._episodes_seen, [self._c_flat])
-        touched = weighted_update(self._q_flat, self._c_flat, self._n_flat, keys, weights, returns)
+        if self.recency_in_use:
+            weights = weights * self._recency_weight([self._w_flat])
+        touched = weighted_update(self._q_flat, self._w_flat, self._n_flat, keys, weights, returns)
         self._improve(np.unique(touched // n_actions))
-
-    def _improve(self, states: np.ndarray) -> None:
-        """Make the greedy table greedy in `states` (exact ties broken at random, seeded; see `greedy_update`)."""
-        switch, new = greedy_update(self._q[states], self._greedy[states], 0.0, self._rng)
-        self._greedy[states[switch]] = new
-        self._last_update_changes = int(switch.sum())
 
     # ------------------------------------------------------------------------------------- logging
     def _reset_batch_stats(self) -> None:

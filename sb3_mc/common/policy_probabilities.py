@@ -25,21 +25,18 @@ from typing import Any
 import numpy as np
 
 from envs.memory import check_fits
+from sb3_mc.common.probability_tables import check_probability_table, cumulative_by_action, sample_actions
 from sb3_mc.common.tabular_spaces import StateIndexer
 from sb3_mc.common.user_warnings import warn
 
 __all__ = [
-    "PROBABILITY_TOLERANCE",
     "ActionProbabilities",
     "ImportanceRatios",
     "action_probabilities",
     "check_probability_rows",
     "observations_of",
-    "sample_actions",
 ]
 
-#: How far a row of probabilities may sum from 1 (float32 softmax outputs of SB3 models stay well within it).
-PROBABILITY_TOLERANCE = 1e-6
 _SHOWN = 3  # states named in an error message
 
 
@@ -65,7 +62,7 @@ def check_probability_rows(
 ) -> np.ndarray:
     """Rows of action probabilities for `states` as float64, normalised; ValueError naming the problem otherwise.
 
-    Each row must hold `n_actions` finite, non-negative numbers summing to 1 within `PROBABILITY_TOLERANCE`.
+    Each row must hold `n_actions` finite, non-negative numbers summing to 1 (`check_probability_table`).
     """
     array = np.asarray(rows)
     if array.dtype.kind not in "iuf":
@@ -76,50 +73,9 @@ def check_probability_rows(
             f"{what} must give {n_actions} action probabilities per state, got shape "
             f"{array.shape[1:] if array.ndim == 2 and array.shape[0] == states.size else array.shape}"
         )
-    for problem, bad in (
-        ("non-finite probabilities", ~np.isfinite(array).all(axis=1)),
-        ("negative probabilities", (array < 0).any(axis=1)),
-    ):
-        if bad.any():
-            raise ValueError(f"{what} gives {problem} in {_named(indexer, states[bad])}")
+    check_probability_table(array, states, what, describe=lambda bad: _named(indexer, bad))
     sums = array.sum(axis=1)
-    bad = np.abs(sums - 1.0) > PROBABILITY_TOLERANCE
-    if bad.any():
-        first = float(sums[np.flatnonzero(bad)[0]])
-        raise ValueError(
-            f"{what} gives probabilities that do not sum to 1 in {_named(indexer, states[bad])} "
-            f"(the first sums to {first!r})"
-        )
     return array / sums[:, None]
-
-
-def _cumulative(rows: np.ndarray) -> np.ndarray:
-    """Cumulative probabilities by action, (n_actions, len(rows)), for `sample_actions`."""
-    cumulative = np.cumsum(rows, axis=1)
-    last = rows.shape[1] - 1 - np.argmax(rows[:, ::-1] > 0, axis=1)
-    cumulative[np.arange(rows.shape[1])[None, :] >= last[:, None]] = 1.0
-    return np.ascontiguousarray(cumulative.T)
-
-
-# Up to this many actions, sampling compares one contiguous column of cumulative probabilities at a time.
-_COLUMNWISE_ACTIONS = 32
-
-
-def sample_actions(cumulative: np.ndarray, states: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
-    """Actions of `states` drawn with uniform numbers in [0, 1), from cumulative probabilities by action.
-
-    `cumulative` is (n_actions, n_states): column j of a state is P(action <= j), 1 exactly from its last
-    action of positive probability on. Action a is drawn when cumulative[a - 1] <= u < cumulative[a], so an
-    action of probability 0 never is. With few actions, one gather and comparison per action (contiguous
-    rows of the transposed table) is several times faster than comparing gathered (states, actions) rows.
-    """
-    n_actions = cumulative.shape[0]
-    if n_actions > _COLUMNWISE_ACTIONS:
-        return np.count_nonzero(cumulative[:, states].T <= uniforms[:, None], axis=1)
-    actions = np.zeros(np.shape(states), dtype=np.int64)
-    for column in cumulative[:-1]:
-        actions += column[states] <= uniforms
-    return actions
 
 
 def observations_of(indexer: StateIndexer, states: np.ndarray) -> Any:
@@ -219,9 +175,9 @@ class ActionProbabilities:
             return np.minimum((uniforms * self.n_actions).astype(np.int64), self.n_actions - 1)
         if self._known is None:
             if self._cumulative is None:
-                self._cumulative = _cumulative(self._table)
+                self._cumulative = cumulative_by_action(self._table)
             return sample_actions(self._cumulative, states, uniforms)
-        return sample_actions(_cumulative(self.rows(states)), np.arange(np.size(states)), uniforms)
+        return sample_actions(cumulative_by_action(self.rows(states)), np.arange(np.size(states)), uniforms)
 
     def most_likely(self, states: np.ndarray) -> np.ndarray:
         """The most probable action of each state (0-based; ties: the lowest)."""
