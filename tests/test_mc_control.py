@@ -40,9 +40,9 @@ from envs import GridWorldEnv, GridWorldVecEnv
 from envs.blackjack_vec_env import BlackjackVecEnv
 from sb3_mc import ExploringStarts, MonteCarloControl, TabularPolicy, dp
 from sb3_mc import blackjack_model as bm
+from sb3_mc.common.averaging import auto_recency
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.tabular_algorithm import update_rule
-from sb3_mc.common.averaging import auto_recency
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]

@@ -300,9 +300,10 @@ DATA = Path(__file__).parent / "data"
 
 
 def test_models_saved_by_version_0_1_0_load_with_their_tables_and_go_on_learning():
-    # Saved at commit bcd3f48 (learn(2000) on GridWorldVecEnv(2, seed=0), seed=0), whose policies registered their torch buffers under the state-dict keys
-    # (q_table, weight_table, visit_counts, greedy_actions; value_table, ...): the tables come back exactly,
-    # the keys of get_parameters are unchanged, and each model learns on.
+    # Saved at commit bcd3f48 (learn(2000) on GridWorldVecEnv(2, seed=0), seed=0), whose policies registered
+    # their torch buffers under the state-dict keys (q_table, weight_table, visit_counts, greedy_actions;
+    # value_table, ...): the tables come back exactly, the keys of get_parameters are unchanged, and each model
+    # learns on.
     from sb3_mc import OffPolicyMonteCarloControl
 
     tables = np.load(DATA / "v0_1_0_tables.npz")

@@ -20,7 +20,7 @@ NONFINITE_REWARD_MODES = ("raise", "skip")
 
 
 def check_nonfinite_rewards(value: Any) -> str:
-    """"raise" or "skip"."""
+    """Either "raise" or "skip"."""
     if not (isinstance(value, str) and value in NONFINITE_REWARD_MODES):
         raise HyperparameterError(
             f"nonfinite_rewards must be 'raise' (refuse a NaN or infinite reward) or 'skip' (do not learn from "
