@@ -83,6 +83,10 @@ CONTROL_CASES = [
     ({"switch_margin": float("inf")}, "switch_margin"),
     ({"recency": 1.5}, "recency"),
     ({"recency": True}, "recency"),
+    ({"recency_horizon": 0}, "recency_horizon"),
+    ({"recency_horizon": "never"}, "recency_horizon"),
+    ({"recency_horizon": float("inf")}, "recency_horizon"),
+    ({"recency_horizon": True}, "recency_horizon"),
     ({"first_visit": 1}, "first_visit"),
     ({"learn_from_truncated": "no"}, "learn_from_truncated"),
     ({"exploring_starts": "no"}, "exploring_starts"),
@@ -136,7 +140,12 @@ def test_bad_policy_or_env_is_refused(policy, env, name):
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"gamma": "1"}, "gamma"), ({"recency": -1}, "recency"), ({"deterministic": "yes"}, "deterministic")],
+    [
+        ({"gamma": "1"}, "gamma"),
+        ({"recency": -1}, "recency"),
+        ({"recency_horizon": -5}, "recency_horizon"),
+        ({"deterministic": "yes"}, "deterministic"),
+    ],
 )
 def test_bad_prediction_arguments_are_refused(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -262,3 +271,14 @@ def test_a_table_the_machine_cannot_hold_is_refused_with_its_size():
         huge_tuple = spaces.Tuple([spaces.Discrete(10**6)] * 4)  # 10**24 states: no int64 overflow on the way
     with pytest.raises(ValueError, match="would need"):
         MonteCarloControl.policy_aliases["TabularPolicy"](huge_tuple, spaces.Discrete(2))
+
+
+@pytest.mark.parametrize("kwargs", [{"first_visit": 1}, {"exploring_starts": "no"}])
+def test_a_bad_flag_given_to_load_is_a_hyperparameter_error_naming_it(tmp_path, kwargs):
+    # The flags are checked by envs.checks.check_flag, whose ValueError load passes on as a HyperparameterError
+    # (not as "is not a saved model").
+    from sb3_mc.common.hyperparameters import HyperparameterError
+
+    MonteCarloControl("TabularPolicy", grid(), seed=0).save(tmp_path / "mc")
+    with pytest.raises(HyperparameterError, match=f"{next(iter(kwargs))} must be True or False"):
+        MonteCarloControl.load(tmp_path / "mc", env=grid(), **kwargs)

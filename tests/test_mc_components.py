@@ -167,6 +167,17 @@ class TestAveraging:
     def test_recency_zero_is_always_weight_one(self):
         clock = RecencyClock(0)
         assert {clock.weight(t, []) for t in (0, 1, 10**9)} == {1.0}
+        assert {RecencyClock(0, horizon=10.0).weight(t, []) for t in (0, 1, 10**9)} == {1.0}
+
+    def test_the_clock_levels_off_at_its_horizon(self):
+        # tau = t / (1 + t / H): about t well before H, H / 2 at t = H, H in the limit; no horizon: tau = t.
+        clock = RecencyClock(2, horizon=1000.0)
+        assert clock.time(10) == pytest.approx(10 / 1.01) and clock.time(1000) == pytest.approx(500.0)
+        assert clock.time(10**12) == pytest.approx(1000.0, rel=1e-6)
+        assert clock.weight(1000, []) == pytest.approx(500.0**2)
+        assert RecencyClock(2).time(10**12) == 1e12 and RecencyClock(2).weight(10, []) == 100.0
+        clock.configure(1, None)  # set anew (as a clock saved by an older version, without a horizon, is)
+        assert clock.weight(10, []) == 10.0
 
     def test_constant_alpha(self):
         # Q = 0 + 0.5 (4 - 0) = 2, then 2 + 0.5 (8 - 2) = 5.

@@ -194,6 +194,36 @@ def test_recency_set_later_takes_effect():
     assert model._clock.recency == 0
 
 
+def make_any(algorithm, **kwargs):
+    if algorithm is MonteCarloPrediction:
+        return MonteCarloPrediction(np.zeros(12, dtype=np.int64), GridWorldVecEnv(2), seed=0, **kwargs)
+    return algorithm("TabularPolicy", GridWorldVecEnv(2), seed=0, **kwargs)
+
+
+@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl, MonteCarloPrediction])
+def test_recency_means_the_same_in_every_algorithm(algorithm):
+    # One clock: a return weighs tau**recency, tau = t / (1 + t / recency_horizon), tau = t without a horizon;
+    # "auto" is 2 log10(state-action pairs) within 3..10 (3 for 48 pairs) and 600 episodes a pair / recency.
+    for recency, horizon, expected in ((2, 1000.0, (50 / 1.05) ** 2), (2, None, 2500.0), (0, 1000.0, 1.0)):
+        model = make_any(algorithm, recency=recency, recency_horizon=horizon)
+        model._episodes_seen = 50
+        assert model._recency_weight([]) == pytest.approx(expected, rel=1e-12)
+    model = make_any(algorithm, recency="auto", recency_horizon="auto")
+    assert model.recency_in_use == 3 and model.recency_horizon_in_use == 600 * 48 / 3
+    model.recency_horizon = 10.0  # set later: the next learn weighs with it
+    model.learn(10)
+    assert model._clock.horizon == 10.0
+
+
+def test_recency_defaults():
+    # The reasons are in sb3_mc.common.averaging's docstring.
+    algorithms = (MonteCarloControl, OffPolicyMonteCarloControl, MonteCarloPrediction)
+    control, off, prediction = (make_any(algorithm) for algorithm in algorithms)
+    assert (control.recency, control.recency_horizon) == ("auto", "auto")
+    assert (off.recency, off.recency_horizon) == (1, None)
+    assert (prediction.recency, prediction.recency_horizon) == (0, None)
+
+
 # -------------------------------------------------------------------------------------------- predict
 @pytest.mark.parametrize(
     "bad, message",

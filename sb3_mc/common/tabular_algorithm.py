@@ -74,9 +74,8 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
     waited a quarter of their length (in vectorized steps). n envs running episodes of L steps finish about
     n / L of them per step, so either is a wait of at most about L / 4 steps whatever L is, and each update's
     fixed cost is shared by more episodes; the wait limit starts learning at once when only a few episodes end
-    while the others loop. On a 100x100 grid with 256 envs the 1024-step limit meant an update every 4 steps
-    (about 5 episodes): waiting for 64 gave 1.9x the env steps per second and the same learning per step; with
-    1024 envs, waiting for 256 learnt less per step than 64 (bench/bench_scale.py).
+    while the others loop. With many envs a fixed step limit would update every few steps, a few episodes at a
+    time; more than 64 episodes per update learns less per step.
     """
     if episodes_per_update is not None:
         return episodes_per_update, None, None
@@ -89,7 +88,7 @@ def logger_is_read(logger: Logger) -> bool:
     """Whether anything sees what is recorded: an output format, or a Logger subclass with its own record or dump.
 
     SB3's algorithms record whatever the logger; a plain Logger without output formats would only throw the
-    values away at its next dump, so the dumps (about 30 us each, up to one per step with 1024 envs) are skipped.
+    values away at its next dump, so the dumps (up to one per step with many envs) are skipped.
     """
     cls = type(logger)
     return bool(logger.output_formats) or cls.record is not Logger.record or cls.dump is not Logger.dump

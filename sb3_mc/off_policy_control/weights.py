@@ -8,10 +8,9 @@ W_t = prod_{k > t} pi(A_k|S_k) / b(A_k|S_k) = prod_{k > t} 1 / b(A_k|S_k), the t
 with probability 1. Weighted importance sampling then averages the returns with these weights:
 C(s, a) += W, Q(s, a) += W / C(s, a) * (G - Q(s, a)).
 
-Ties are those of the table, not of Q: counting every action tied for the best value as greedy lets actions that
-an epsilon-greedy behaviour took with probability epsilon / n into the tails (weight n / epsilon a step, 40 at
-epsilon 0.1 with 4 actions), and in the 4x3 world, where untried actions tie at their initial value, a few such
-tails gave weights of about 1e35 that froze Q for good.
+Ties are those of the table, not of Q: counting every action tied for the best value as greedy would let actions
+that an epsilon-greedy behaviour took with probability epsilon / n into the tails (weight n / epsilon a step),
+and where untried actions tie at their initial value such tails multiply into weights that freeze Q for good.
 """
 
 from __future__ import annotations
