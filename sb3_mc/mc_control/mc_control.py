@@ -16,7 +16,7 @@ from sb3_mc.common.hyperparameters import check_alpha, check_epsilon, check_non_
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
-from sb3_mc.mc_control.policies import TabularPolicy
+from sb3_mc.mc_control.tabular_policy import TabularPolicy
 
 
 class MonteCarloControl(QTableViews, TabularMonteCarlo):

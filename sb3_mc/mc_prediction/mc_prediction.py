@@ -26,7 +26,7 @@ from sb3_mc.common.policy_probabilities import (
 )
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
-from sb3_mc.mc_prediction.policies import ValueTablePolicy
+from sb3_mc.mc_prediction.value_table_policy import ValueTablePolicy
 
 TargetPolicy = np.ndarray | Callable[[Any], Any] | Any
 BehaviourPolicy = str | np.ndarray | Callable[[Any], Any] | Any

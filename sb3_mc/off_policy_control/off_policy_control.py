@@ -16,7 +16,7 @@ from sb3_mc.common.probability_tables import check_behaviour, cumulative_by_acti
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
-from sb3_mc.mc_control.policies import TabularPolicy
+from sb3_mc.mc_control.tabular_policy import TabularPolicy
 from sb3_mc.off_policy_control.behaviour_log import BehaviourBatch, BehaviourLog
 from sb3_mc.off_policy_control.weights import greedy_steps, importance_weights, tail_mask, weighted_update
 
