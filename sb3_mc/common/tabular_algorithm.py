@@ -2,14 +2,15 @@
 
 It steps the VecEnv, keeps the steps of running episodes in an `EpisodeLog`, and hands every batch of
 finished episodes to the subclass's `_train`. Callbacks, logging, progress bar, exact step counts and
-episodes that continue across `learn` calls follow SB3's conventions.
+episodes that continue across `learn` calls follow SB3's conventions. The rest of the class comes from mixins
+in modules of their own: saving and loading (`persistence`), non-finite rewards (`nonfinite_rewards`), the
+cutting of long episodes (`episode_cuts`) and the logs (`train_logs`); the checks of SB3's own arguments are in
+`arguments`, those of the hyperparameters in `hyperparameters`.
 """
 
 from __future__ import annotations
 
 import inspect
-import sys
-import time
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
@@ -17,9 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.utils import safe_mean
 
 from envs.checks import check_flag
 from sb3_mc.common.arguments import check_construction_arguments, check_env_spaces
@@ -46,6 +45,7 @@ from sb3_mc.common.random_streams import algorithm_stream, global_seed, policy_s
 from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 from sb3_mc.common.time_limits import episode_cut
+from sb3_mc.common.train_logs import TrainLogs, logger_is_read
 from sb3_mc.common.user_warnings import warn
 
 __all__ = ["TabularMonteCarlo", "algorithm_stream", "global_seed", "policy_stream", "update_rule"]
@@ -84,22 +84,12 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
     return min(int(n_envs * WAIT_FRACTION), MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
 
 
-def logger_is_read(logger: Logger) -> bool:
-    """Whether anything sees what is recorded: an output format, or a Logger subclass with its own record or dump.
-
-    SB3's algorithms record whatever the logger; a plain Logger without output formats would only throw the
-    values away at its next dump, so the dumps (up to one per step with many envs) are skipped.
-    """
-    cls = type(logger)
-    return bool(logger.output_formats) or cls.record is not Logger.record or cls.dump is not Logger.dump
-
-
-class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, BaseAlgorithm):
+class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLogs, BaseAlgorithm):
     """Base of the tabular Monte Carlo algorithms (not used directly).
 
-    Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and
-    `_train(batch, truncated)`, which learns from a batch of finished episodes. An env id is made here,
-    with random start states when `exploring_starts` is set.
+    Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and `_train(batch)`, which
+    learns from a batch of finished episodes. An env id is made here, with random start states when
+    `exploring_starts` is set. The arguments are those of the subclasses, which document them.
     """
 
     #: The log that keeps running episodes' steps; a subclass that needs more per step (the behaviour
@@ -486,28 +476,3 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, BaseAlgo
             batch = batch.subset(keep)
         self._train(batch)
         self._n_updates += 1
-
-    # ------------------------------------------------------------------------------------- logging
-    def _record_train_stats(self) -> None:
-        """Subclasses record their `train/` figures here."""
-
-    def dump_logs(self) -> None:
-        """Write the logs: episodes, fps, episode return and length, and the subclass's `train/` figures."""
-        self._record_logs()
-        self.logger.dump(step=self.num_timesteps)
-
-    def _record_logs(self) -> None:
-        """Record (without dumping) what `dump_logs` writes."""
-        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
-        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
-        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
-        if self.ep_info_buffer:
-            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
-            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
-        if self.ep_success_buffer:
-            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
-        self.logger.record("time/fps", fps)
-        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self._record_train_stats()
