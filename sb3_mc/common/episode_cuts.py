@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_mc.common.tabular_spaces import copy_observations, set_observation
 from sb3_mc.common.user_warnings import warn
@@ -14,11 +15,11 @@ from sb3_mc.common.user_warnings import warn
 __all__ = ["LongEpisodeCuts"]
 
 
-class LongEpisodeCuts:
-    """Mixin of `TabularMonteCarlo`: the learn loop calls `_cut_long_episodes` once the log may hold an episode of
-    the cut's length (`EpisodeLog.may_have_reached`), so that no step pays for the check."""
+class LongEpisodeCuts(BaseAlgorithm):
+    """The part of `TabularMonteCarlo` that cuts long episodes (not used on its own). The learn loop calls
+    `_cut_long_episodes` once the log may hold an episode of the cut's length (`EpisodeLog.may_have_reached`),
+    so that no step pays for the check."""
 
-    env: Any
     n_states: int
     visited: np.ndarray
     _log: Any

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_mc.common.hyperparameters import HyperparameterError
 from sb3_mc.common.user_warnings import warn
@@ -29,15 +30,16 @@ def check_nonfinite_rewards(value: Any) -> str:
     return value
 
 
-class NonfiniteRewards:
-    """Mixin of `TabularMonteCarlo`: its `_poisoned` mask marks the running episodes that had a non-finite reward."""
+class NonfiniteRewards(BaseAlgorithm):
+    """The part of `TabularMonteCarlo` that handles non-finite rewards (not used on its own); its `_poisoned` mask
+    marks the running episodes that had one."""
 
     nonfinite_rewards: str
     indexer: Any
     _log: Any
     _action_start: int
     _nonfinite_warned: bool
-    _poisoned: np.ndarray
+    _poisoned: Any  # a bool per env, set up by learn
 
     def _nonfinite_rewards(self, rewards: np.ndarray, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """A NaN or infinite reward: refuse it where it enters (the tables stay as they are), or skip its episode.

@@ -1,4 +1,4 @@
-"""Saving and loading tabular Monte Carlo models, and putting them into another env: `Persistence`, a mixin of
+"""Saving and loading tabular Monte Carlo models, and putting them into another env: `Persistence`, a base of
 `TabularMonteCarlo`.
 
 SB3's save and load, with more: the zip is written atomically; it records which algorithm wrote it (`_saved_by`)
@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv
 
@@ -72,14 +73,11 @@ def _a(name: str) -> str:
     return f"{'an' if name[:1] in 'AEIOU' else 'a'} {name}"
 
 
-class Persistence:
-    """Mixin of `TabularMonteCarlo` (before SB3's `BaseAlgorithm` in its bases): save, load and set_env."""
+class Persistence(BaseAlgorithm):
+    """The part of `TabularMonteCarlo` that saves, loads and changes the env (not used on its own)."""
 
     log_class: ClassVar[type[EpisodeLog]]
-    env: Any
-    num_timesteps: int
     _log: EpisodeLog | None
-    _last_obs: Any
 
     _checked_hyperparameters: Callable[[], None]  # of TabularMonteCarlo
 

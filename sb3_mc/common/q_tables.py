@@ -16,6 +16,9 @@ from sb3_mc.common.random_streams import global_seed, policy_stream
 
 __all__ = ["QTableViews"]
 
+#: The attributes `_bind_tables` sets ("_c_flat": the cumulative weights' view of version 0.1.0's off-policy control).
+TABLE_VIEWS = ("_q", "_n", "_greedy", "_q_flat", "_w_flat", "_n_flat", "_c_flat")
+
 
 class QTableViews:
     """Mixin for a `TabularMonteCarlo` whose `policy` is a `TabularPolicy` (and whose `_rng` is its generator)."""
@@ -74,6 +77,10 @@ class QTableViews:
     def set_parameters(self, *args: Any, **kwargs: Any) -> None:
         super().set_parameters(*args, **kwargs)  # type: ignore[misc]
         self._bind_tables()
+
+    def _excluded_save_params(self) -> list[str]:
+        """The views are not saved beside the policy's tables: loading binds them anew."""
+        return [*super()._excluded_save_params(), *TABLE_VIEWS]  # type: ignore[misc]
 
     def _switch_margin(self) -> float:
         """How much better another action must be to become the greedy one (0: the plain greedy policy)."""

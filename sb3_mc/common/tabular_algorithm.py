@@ -16,7 +16,6 @@ from typing import Any, ClassVar, TypeVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
@@ -84,7 +83,7 @@ def update_rule(episodes_per_update: int | None, n_envs: int) -> tuple[int, int 
     return min(int(n_envs * WAIT_FRACTION), MAX_EPISODES_PER_UPDATE), None, WAIT_FRACTION
 
 
-class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLogs, BaseAlgorithm):
+class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLogs):
     """Base of the tabular Monte Carlo algorithms (not used directly).
 
     Subclasses implement `_select_actions(states, at_start)` (0-based action indices) and `_train(batch)`, which

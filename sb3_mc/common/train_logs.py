@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any
 
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import safe_mean
 
@@ -23,16 +23,9 @@ def logger_is_read(logger: Logger) -> bool:
     return bool(logger.output_formats) or cls.record is not Logger.record or cls.dump is not Logger.dump
 
 
-class TrainLogs:
-    """Mixin of `TabularMonteCarlo`: `dump_logs` and the records behind it."""
+class TrainLogs(BaseAlgorithm):
+    """The part of `TabularMonteCarlo` that logs (not used on its own): `dump_logs` and the records behind it."""
 
-    logger: Logger
-    num_timesteps: int
-    start_time: int
-    ep_info_buffer: Any
-    ep_success_buffer: Any
-    _num_timesteps_at_start: int
-    _episode_num: int
     _n_updates: int
 
     def _record_train_stats(self) -> None:

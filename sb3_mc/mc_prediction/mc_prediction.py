@@ -262,7 +262,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
         self._draws, self._draw_row = None, _DRAW_BLOCK
 
     def _excluded_save_params(self) -> list[str]:
-        derived = ["_table", "_target_probs", "_behaviour", "_ratios", "_draws", "_action_rng"]  # rebuilt at load
+        derived = ["_table", "_target_probs", "_behaviour", "_ratios", "_draws", "_action_rng", "_v", "_w", "_n"]
         excluded = [*super()._excluded_save_params(), *derived]
         if not isinstance(self.target_policy, (np.ndarray, list, tuple)):
             excluded.append("target_policy")
