@@ -117,7 +117,12 @@ CONTROL_CASES = [
 ]
 
 
-@pytest.mark.parametrize("kwargs, name", CONTROL_CASES, ids=[str(c[0]) for c in CONTROL_CASES])
+def case_id(kwargs: dict) -> str:
+    """The case's arguments, a callable by name (its repr holds an address, which differs between xdist workers)."""
+    return str({key: "<callable>" if callable(value) else value for key, value in kwargs.items()})
+
+
+@pytest.mark.parametrize("kwargs, name", CONTROL_CASES, ids=[case_id(c[0]) for c in CONTROL_CASES])
 def test_bad_constructor_arguments_are_refused(kwargs, name):
     with pytest.raises(ValueError, match=name):
         MonteCarloControl("TabularPolicy", grid(), **kwargs)
