@@ -197,7 +197,7 @@ def test_recency_set_later_takes_effect():
 def make_any(algorithm, **kwargs):
     if algorithm is MonteCarloPrediction:
         return MonteCarloPrediction(np.zeros(12, dtype=np.int64), GridWorldVecEnv(2), seed=0, **kwargs)
-    return algorithm("TabularPolicy", GridWorldVecEnv(2), seed=0, **kwargs)
+    return algorithm("TabularPolicy", GridWorldVecEnv(2, exploring_starts=True), seed=0, **kwargs)
 
 
 @pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl, MonteCarloPrediction])
