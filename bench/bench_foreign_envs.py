@@ -31,7 +31,8 @@ import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_mc import ExploringStarts, MonteCarloControl, dp
-from sb3_mc.common.exploring_starts import _reachable_start_states, make_env
+from sb3_mc.common.exploring_starts import make_env
+from sb3_mc.common.start_states import reachable_states as _reachable_start_states
 
 
 @dataclass

@@ -15,7 +15,7 @@ import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
 from sb3_mc.blackjack_model import blackjack_tabular_model
 from sb3_mc.cli import describe, main, make_train_env
-from sb3_mc.cli_common import CliError
+from sb3_mc.cli.shared import CliError
 from sb3_mc.dp import policy_evaluation, value_iteration
 
 TESTS = Path(__file__).resolve().parent

@@ -17,7 +17,7 @@ import pytest
 from gymnasium import spaces
 
 import envs
-from sb3_mc.cli_common import CliError
+from sb3_mc.cli.shared import CliError
 from sb3_mc.compare import COLUMNS, DEFAULT_CONFIG, OneHotEncoder, OneHotObservation, one_hot_space
 from sb3_mc.compare.cli import add_parser, build_parser, main, run_compare_command
 from sb3_mc.compare.report import CsvWriter, read_rows
@@ -359,7 +359,7 @@ def test_compare_does_not_import_the_sb3_mc_command_line():
     check = (
         "import sys; from sb3_mc.compare.cli import main; "
         "code = main(['--env', 'NoSuchEnv-v0', '--timesteps', '10', '--out', 'x']); "
-        "print(code, 'sb3_mc.cli' in sys.modules)"
+        "print(code, 'sb3_mc.cli.train' in sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=300)
     assert result.stdout.split() == ["2", "False"], result.stderr

@@ -16,7 +16,7 @@ import matplotlib.figure
 import pytest
 from test_compare import ENV, PNG_SIGNATURE, compare
 
-from sb3_mc.cli_common import CliError
+from sb3_mc.cli.shared import CliError
 from sb3_mc.compare import backends
 from sb3_mc.compare.cli import main
 from sb3_mc.compare.report import read_rows

@@ -190,7 +190,7 @@ def test_the_identity_of_a_registered_env_is_its_id_and_kwargs(tmp_path):
 
 # ------------------------------------------------------------------------------------------ train
 def test_train_saves_before_it_prints(tmp_path, monkeypatch, capsys):
-    import sb3_mc.cli as cli
+    import sb3_mc.cli.train as cli
 
     def out_of_memory(*args, **kwargs):
         raise MemoryError

@@ -21,8 +21,21 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_mc.common import user_warnings
-from sb3_mc.common.start_check import fixed_start_message
+from sb3_mc.common.start_states import agent_states, blackjack_hands, declared_start_distribution, is_blackjack
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
+
+__all__ = [
+    "HOW_TO_RANDOMISE",
+    "ExploringStarts",
+    "blackjack_hands",
+    "fixed_start_message",
+    "is_grid_world_id",
+    "make_env",
+    "make_with_exploring_starts",
+    "random_starts_while_learning",
+    "starts_are_random",
+    "starts_only_while_learning",
+]
 
 SUPPORTED_ENVS = (
     "Gymnasium's toy-text envs with a model and a settable state (FrozenLake-v1, CliffWalking-v1, Taxi-v4, "
@@ -32,31 +45,23 @@ SUPPORTED_ENVS = (
 
 SetState = Callable[[gym.Env, Any], Any]
 
-
-def _reachable_start_states(model: dict, initial: np.ndarray) -> np.ndarray:
-    """States reachable from the initial ones through transitions that do not end the episode.
-
-    Those are the states an episode can really be in: it excludes holes and goals (entered only by a
-    terminating move), CliffWalking's cliff cells (never entered) and Taxi's delivered-passenger states.
-    """
-    n = len(model)
-    seen = np.zeros(n, dtype=bool)
-    frontier = list(np.flatnonzero(initial > 0))
-    seen[frontier] = True
-    while frontier:
-        s = frontier.pop()
-        for outcomes in model[s].values():
-            for prob, nxt, _reward, terminated in outcomes:
-                if prob > 0 and not terminated and not seen[nxt]:
-                    seen[nxt] = True
-                    frontier.append(int(nxt))
-    return np.flatnonzero(seen)
+HOW_TO_RANDOMISE = (
+    "wrap the env in sb3_mc.ExploringStarts (toy-text envs with a model, sb3-mc's grid worlds and Blackjack-v1 "
+    "work as they are; any other env with set_state=... and start_states=..., see its docstring) or use the grid "
+    "world's exploring_starts=True"
+)
 
 
-def blackjack_hands() -> list[tuple[int, int, int]]:
-    """Every (player sum, dealer card, usable ace) the player can face: hard 4-21 and soft 12-21, dealer 1-10."""
-    totals = [(t, 0) for t in range(4, 22)] + [(t, 1) for t in range(12, 22)]
-    return [(t, d, a) for t, a in totals for d in range(1, 11)]
+def fixed_start_message(algorithm: str | None, where: str, control: bool = True) -> str:
+    """The warning for exploring starts that cannot happen; `control`: the algorithm learns a policy and has an
+    epsilon to offer (prediction evaluates a given policy and has none)."""
+    who = f"{algorithm}: " if algorithm else ""
+    learnt = "the values (and the greedy actions)" if control else "the values"
+    other = "; or set epsilon > 0 (every action of every episode explores)" if control else ""
+    return (
+        f"{who}exploring_starts=True, but {where}: only the first action of each episode is explored, so {learnt} "
+        f"of states off the policy's path are never learnt. To randomise the starts, {HOW_TO_RANDOMISE}{other}."
+    )
 
 
 def _blackjack_cards(total: int, ace: int) -> list[int]:
@@ -83,11 +88,9 @@ def _initial_distribution(env: gym.Env) -> np.ndarray:
     move it, and every episode would silently start where the env left it.
     """
     base, space = env.unwrapped, env.observation_space
-    layout = getattr(base, "layout", None)
-    if layout is not None and hasattr(layout, "start_state"):
-        initial = np.zeros(space.n)
-        initial[layout.start_state] = 1.0
-        return initial
+    declared = declared_start_distribution(env)
+    if declared is not None and getattr(base, "layout", None) is not None:
+        return declared  # a grid world: its state is set through `s` by design
     how = "pass set_state=(env, observation) -> None and start_states=[...]"
     if int(space.start) != 0:
         raise ValueError(
@@ -102,17 +105,11 @@ def _initial_distribution(env: gym.Env) -> np.ndarray:
             f"the observation is {first!r} and s is {state!r}): ExploringStarts cannot put it in a chosen state; "
             f"{how}"
         )
-    initial = getattr(base, "initial_state_distrib", None)
-    if initial is None:
-        initial = np.zeros(space.n)
-        initial[int(first)] = 1.0
-    return np.asarray(initial, dtype=np.float64)
-
-
-def _is_blackjack(base: gym.Env) -> bool:
-    from gymnasium.envs.toy_text.blackjack import BlackjackEnv
-
-    return isinstance(base, BlackjackEnv)
+    if declared is not None:
+        return declared
+    initial = np.zeros(space.n)
+    initial[int(first)] = 1.0
+    return initial
 
 
 class ExploringStarts(gym.Wrapper):
@@ -142,12 +139,12 @@ class ExploringStarts(gym.Wrapper):
         if set_state is not None:
             self.kind = "custom"
             default = None
-        elif _is_blackjack(base):
+        elif is_blackjack(base):
             self.kind = "blackjack"
             default = blackjack_hands()
         elif hasattr(base, "P") and isinstance(env.observation_space, gym.spaces.Discrete):
             self.kind = "toy_text"
-            default = _reachable_start_states(base.P, _initial_distribution(env)).tolist()
+            default = agent_states(env, start=_initial_distribution(env)).tolist()
         else:
             raise ValueError(
                 f"ExploringStarts does not know how to put {base!r} in a chosen state; it supports {SUPPORTED_ENVS}. "

@@ -13,23 +13,18 @@ from typing import Any
 
 import numpy as np
 
+from sb3_mc.common.exploring_starts import HOW_TO_RANDOMISE, ExploringStarts, fixed_start_message
 from sb3_mc.common.user_warnings import warn
 from sb3_mc.common.vec_attrs import first_env_attr
+
+__all__ = ["HOW_TO_RANDOMISE", "WATCHED_STARTS", "StartWatch", "env_randomizes_starts", "fixed_start_message"]
 
 WATCHED_STARTS = 100
 _MISSING = object()
 
-HOW_TO_RANDOMISE = (
-    "wrap the env in sb3_mc.ExploringStarts (toy-text envs with a model, sb3-mc's grid worlds and Blackjack-v1 "
-    "work as they are; any other env with set_state=... and start_states=..., see its docstring) or use the grid "
-    "world's exploring_starts=True"
-)
-
 
 def env_randomizes_starts(env: Any) -> bool | None:
     """Whether a VecEnv's episodes start in random states: True, False, or None when it does not say."""
-    from sb3_mc.common.exploring_starts import ExploringStarts
-
     try:
         if any(env.env_is_wrapped(ExploringStarts)):
             return True
@@ -43,18 +38,6 @@ def env_randomizes_starts(env: Any) -> bool | None:
             return bool(value)
         return bool(np.count_nonzero(np.asarray(value)) > 1)
     return None
-
-
-def fixed_start_message(algorithm: str | None, where: str, control: bool = True) -> str:
-    """The warning for exploring starts that cannot happen; `control`: the algorithm learns a policy and has an
-    epsilon to offer (prediction evaluates a given policy and has none)."""
-    who = f"{algorithm}: " if algorithm else ""
-    learnt = "the values (and the greedy actions)" if control else "the values"
-    other = "; or set epsilon > 0 (every action of every episode explores)" if control else ""
-    return (
-        f"{who}exploring_starts=True, but {where}: only the first action of each episode is explored, so {learnt} "
-        f"of states off the policy's path are never learnt. To randomise the starts, {HOW_TO_RANDOMISE}{other}."
-    )
 
 
 class StartWatch:

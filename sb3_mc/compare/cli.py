@@ -26,22 +26,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
-import signal
 import sys
-import threading
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from sb3_mc.cli_common import (
+from sb3_mc.cli.shared import (
     ArgumentParser,
     CliError,
     add_env_arguments,
     check_env_id,
-    check_python_env_count,
     error_text,
     import_packages,
     kwargs_text,
@@ -53,18 +47,18 @@ from sb3_mc.cli_common import (
 )
 from sb3_mc.common.atomic import write_text
 from sb3_mc.compare import backends, report
-from sb3_mc.compare.runs import (
+from sb3_mc.compare.config import (
     ALGOS,
     DEFAULT_ALGOS,
     DEFAULT_CONFIG,
-    TABULAR_ALGOS,
-    Evaluator,
-    RunResult,
-    RunSpec,
-    make_model,
-    make_training_env,
+    check_config,
+    load_config,
     merge_config,
+    used_config,
 )
+from sb3_mc.compare.evaluation import Evaluator
+from sb3_mc.compare.out_folder import Earlier, Outputs, earlier_runs, entries, not_empty_message, out_mode
+from sb3_mc.compare.runs import RunResult, RunSpec, make_model, make_training_env
 
 __all__ = ["add_arguments", "add_parser", "build_parser", "load_config", "main", "run_compare_command"]
 
@@ -86,15 +80,6 @@ CONFIG_HELP = (
 OUT_FILES = ("runs.csv", "curves.png", "summary.md", report.SETTINGS_FILE)
 MAX_RUNS = 10_000  # algorithms x seeds
 MAX_CHECKPOINTS = 10_000  # checkpoints of one run (timesteps / eval-every)
-
-FORBIDDEN_KEYS = {
-    "gamma": "gamma is shared by all algorithms: set it at the top level of the config",
-    "seed": "seeds come from --seeds",
-    "env": "the env comes from --env",
-    "policy": "the policy is fixed (TabularPolicy for mc, MlpPolicy for ppo and dqn)",
-    "device": "runs are on the CPU",
-    "verbose": "runs are silent",
-}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -165,79 +150,6 @@ def main(argv: list[str] | None = None) -> int:
     return run_command(args)
 
 
-# -------------------------------------------------------------------------------------------- config
-def load_config(path: str | None) -> dict[str, Any]:
-    """The YAML config file as a dict ({} without a file), checked for shape; CliError when it is wrong."""
-    if path is None:
-        return {}
-    file = Path(path)
-    if file.is_dir():
-        raise CliError(f"--config {path} is a folder; give a YAML file")
-    if not file.is_file():
-        raise CliError(f"--config: no such file: {path}")
-    try:
-        import yaml
-    except ImportError:
-        raise CliError("--config needs PyYAML: pip install pyyaml") from None
-    try:
-        data = yaml.safe_load(file.read_text(encoding="utf-8"))
-    except yaml.YAMLError as error:
-        detail = str(error).replace("\n", " ")
-        raise CliError(f"--config {path} is not valid YAML: {detail}") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise CliError(f"--config {path} cannot be read as a UTF-8 text file ({error_text(error)})") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise CliError(f"--config {path} must be a mapping (gamma, mc, ppo, dqn), got {type(data).__name__}")
-    unknown = sorted(str(k) for k in data if k not in ("gamma", *ALGOS))
-    if unknown:
-        raise CliError(f"--config {path}: unknown keys {unknown}; allowed: gamma, {', '.join(ALGOS)}")
-    for algo in ALGOS:
-        section = data.get(algo)
-        if section is not None and not isinstance(section, dict):
-            raise CliError(f"--config {path}: section {algo!r} must be a mapping of settings, got {section!r}")
-        bad = [key for key in section or () if not isinstance(key, str)]
-        if bad:
-            raise CliError(f"--config {path}: the keys of section {algo!r} must be names, got {bad[0]!r}")
-    return data
-
-
-def check_config(config: dict[str, Any], algos: list[str]) -> float:
-    """Validate the merged config (the parts the parent process can check); return gamma."""
-    try:
-        if isinstance(config["gamma"], (bool, str)):
-            raise TypeError  # YAML's true, or a quoted "0.9": not a number
-        gamma = float(config["gamma"])
-    except (TypeError, ValueError):
-        raise CliError(f"config gamma must be a number in (0, 1], got {config['gamma']!r}") from None
-    if not 0.0 < gamma <= 1.0:
-        raise CliError(f"config gamma must be in (0, 1], got {config['gamma']!r}")
-    for algo in ALGOS:
-        section = config.get(algo)
-        if not isinstance(section, dict):
-            raise CliError(f"config section {algo!r} must be a mapping of settings, got {section!r}")
-        if algo not in algos:
-            continue
-        for key, reason in FORBIDDEN_KEYS.items():
-            if key in section:
-                raise CliError(f"config {algo}.{key} is not allowed: {reason}")
-        n_envs = section.get("n_envs", 1)
-        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-            raise CliError(f"config {algo}.n_envs must be a positive integer, got {n_envs!r}")
-        scale = section.get("reward_scale", 1.0)
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-            raise CliError(f"config {algo}.reward_scale must be a positive number, got {scale!r}")
-        if algo in TABULAR_ALGOS and "reward_scale" in section and scale != 1.0:
-            raise CliError(f"config {algo}.reward_scale is not supported (Monte Carlo averages the true returns)")
-    return gamma
-
-
-def used_config(config: dict[str, Any], algos: list[str]) -> dict[str, Any]:
-    """The part of the config the comparison uses, for the summary."""
-    return {"gamma": config["gamma"], **{algo: config[algo] for algo in algos}}
-
-
 # ------------------------------------------------------------------------------------------- command
 def _check_algos(algos: list[str]) -> list[str]:
     chosen: list[str] = []
@@ -279,23 +191,12 @@ def _check_budget(timesteps: int, eval_every: int, runs: int) -> None:
         raise CliError(f"{runs:,} runs (algorithms x --seeds) are too many; allowed: at most {MAX_RUNS:,}")
 
 
-def _sample_envs(spec: RunSpec):
-    """Makes the training VecEnv of `spec` with k envs (to measure what one takes)."""
-
-    def build(k: int):
-        return make_training_env(dataclasses.replace(spec, settings={**spec.settings, "n_envs": k}))
-
-    return build
-
-
 def _check_runs_can_start(specs: list[RunSpec]) -> None:
     """Build the training envs and the model of the first run of each algorithm, then drop them.
 
     So a config the constructors refuse, or more envs than fit, is a CliError before any run starts (a run that
     crashes while it trains is still reported with the others).
     """
-    from sb3_mc.common.exploring_starts import is_grid_world_id
-
     firsts: dict[str, RunSpec] = {}
     for spec in specs:
         firsts.setdefault(spec.algo, spec)
@@ -304,9 +205,7 @@ def _check_runs_can_start(specs: list[RunSpec]) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # as the runs and the evaluator do
             try:
-                if spec.algo not in TABULAR_ALGOS or not is_grid_world_id(spec.env_id):
-                    check_python_env_count(spec.n_envs, _sample_envs(spec), spec.env_id, option=option)
-                env = make_training_env(spec)
+                env = make_training_env(spec, option)
             except CliError:
                 raise
             except Exception as error:
@@ -326,16 +225,16 @@ def _check_runs_can_start(specs: list[RunSpec]) -> None:
 def run_compare_command(args: argparse.Namespace) -> int:
     """Run the comparison described by parsed `compare` arguments; 0 if every run finished, 1 if some failed.
 
-    Raises sb3_mc.cli_common.CliError for bad input, all of it found before any run starts and before --out is
+    Raises sb3_mc.cli.shared.CliError for bad input, all of it found before any run starts and before --out is
     made or written: an --out that cannot be written, or that holds files without --overwrite or --resume (or
     an earlier comparison --resume cannot continue), an unknown algorithm, env or gym package, a non-tabular
     env, a bad config (also one that the models' constructors refuse), a budget or a number of runs out of bounds.
     """
-    mode = _out_mode(args)
+    mode = out_mode(args)
     out = output_dir(args.out, "--out", OUT_FILES)
-    earlier_files = _entries(out, args.out)
+    earlier_files = entries(out, args.out)
     if earlier_files and mode == "fresh":
-        raise CliError(_not_empty_message(args.out, earlier_files))
+        raise CliError(not_empty_message(args.out, earlier_files))
     algos = _check_algos(list(args.algos))
     if args.ray_address and args.backend != "ray":
         raise CliError("--ray-address needs --backend ray")
@@ -362,7 +261,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
         config=used_config(config, algos),
         config_file=args.config,
     )
-    earlier = _earlier_runs(out, report.settings_record(settings)) if mode == "resume" else _Earlier()
+    earlier = earlier_runs(out, report.settings_record(settings)) if mode == "resume" else Earlier()
     if args.backend == "ray":
         backends.import_ray()
     evaluator = _evaluator(args.env, env_kwargs, gamma, args.eval_episodes)
@@ -398,7 +297,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
         workers = min(workers or backends.default_workers(len(specs)), max(len(specs), 1))
     settings = dataclasses.replace(settings, **earlier.joined(settings), workers=workers, optimal_value=optimal_value)
     _announce(out, settings, earlier, specs, args.backend)
-    outputs = _Outputs(out, settings, earlier.rows)
+    outputs = Outputs(out, settings, earlier.rows)
     failures, interrupted = _run(specs, outputs, args, workers)
     if interrupted and not outputs.writer.added and earlier_files:
         print(f"interrupted before a run finished: {out} is left as it was", file=sys.stderr)
@@ -409,155 +308,8 @@ def run_compare_command(args: argparse.Namespace) -> int:
     return 1 if failures else 0
 
 
-# ------------------------------------------------------------------------------------------- --out
-def _out_mode(args: argparse.Namespace) -> str:
-    """ "fresh", "overwrite" or "resume": what to do with an --out that holds files."""
-    overwrite, resume = getattr(args, "overwrite", False), getattr(args, "resume", False)
-    if overwrite and resume:
-        raise CliError("--overwrite and --resume exclude each other: one starts afresh, the other keeps the runs")
-    return "overwrite" if overwrite else "resume" if resume else "fresh"
-
-
-def _entries(out: Path, given: str) -> list[str]:
-    """The names in --out (none if it does not exist yet)."""
-    if not out.is_dir():
-        return []
-    try:
-        return sorted(entry.name for entry in out.iterdir())
-    except OSError as error:
-        raise CliError(f"--out {given}: {error_text(error)}") from None
-
-
-def _not_empty_message(given: str, names: list[str]) -> str:
-    shown = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
-    return (
-        f"--out {given} already holds {shown}: add --resume to keep its finished runs and run the missing ones, "
-        "or --overwrite to start afresh (its files are replaced as the new ones are written), or give another folder"
-    )
-
-
-@dataclasses.dataclass
-class _Earlier:
-    """What --resume keeps of the comparison in --out: the rows of its complete runs and its settings.json."""
-
-    rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    done: set[tuple[str, int]] = dataclasses.field(default_factory=set)  # (algo, seed) of the complete runs
-    redo: list[tuple[str, int]] = dataclasses.field(default_factory=list)  # partial runs: rows dropped, run again
-    record: dict[str, Any] | None = None
-
-    def joined(self, settings: report.Settings) -> dict[str, Any]:
-        """Algorithms, seeds and config of the new comparison and of the earlier one: the summary covers both."""
-        if self.record is None:
-            return {}
-        only_earlier = [algo for algo in self.record["algos"] if algo not in settings.algos]
-        seeds = {*settings.seeds, *self.record["seeds"], *(seed for _, seed in self.done)}
-        config = {**settings.config, **{algo: self.record["config"][algo] for algo in only_earlier}}
-        return {"algos": [*settings.algos, *only_earlier], "seeds": sorted(seeds), "config": config}
-
-
-def _earlier_runs(out: Path, record: dict[str, Any]) -> _Earlier:
-    """The complete runs of --out's runs.csv, made with the settings of `record` (its settings.json says so).
-
-    Nothing without a runs.csv. CliError for a runs.csv without a readable settings.json, one with other
-    settings (its rows would not compare with new ones), or one whose rows cannot be read.
-    """
-    runs_csv = out / "runs.csv"
-    if not runs_csv.is_file():
-        return _Earlier()
-    earlier = _earlier_settings(runs_csv, out / report.SETTINGS_FILE)
-    differences = report.settings_differences(earlier, record)
-    if differences:
-        raise CliError(
-            f"--resume: {runs_csv} was made with other settings ({'; '.join(differences)}), so its rows would not "
-            "compare with new ones; rerun with its settings, or use --overwrite or another --out"
-        )
-    try:
-        rows = report.load_rows(runs_csv)
-    except (OSError, ValueError) as error:
-        reason = error_text(error)
-        raise CliError(f"--resume: {runs_csv} cannot be read as the runs of a comparison: {reason}") from None
-    unknown = sorted({row["algo"] for row in rows} - set(earlier["algos"]))
-    if unknown:
-        raise CliError(f"--resume: {runs_csv} has rows of {', '.join(unknown)}, which its settings.json does not list")
-    return _split_runs(rows, record["timesteps"], earlier)
-
-
-def _earlier_settings(runs_csv: Path, path: Path) -> dict[str, Any]:
-    """The settings.json beside an earlier runs.csv; CliError when it is missing or unreadable."""
-    if not path.is_file():
-        raise CliError(
-            f"--resume: {runs_csv} has no {path.name} beside it, so what its rows were made with is unknown "
-            "(an older sb3-mc?); use --overwrite or another --out"
-        )
-    try:
-        return report.read_settings(path)
-    except (OSError, ValueError) as error:
-        reason = error_text(error)
-        raise CliError(f"--resume: {path} cannot be read: {reason}; use --overwrite or another --out") from None
-
-
-def _split_runs(rows: list[dict[str, Any]], timesteps: int, record: dict[str, Any]) -> _Earlier:
-    """Keep the complete runs (last checkpoint at the budget, no checkpoint twice); drop the others' rows."""
-    runs: dict[tuple[str, int], list[dict[str, Any]]] = {}
-    for row in rows:
-        runs.setdefault((row["algo"], row["seed"]), []).append(row)
-    earlier = _Earlier(record=record)
-    for key, run in runs.items():
-        steps = [row["timesteps"] for row in run]
-        if max(steps) >= timesteps and len(set(steps)) == len(steps):
-            earlier.rows += run
-            earlier.done.add(key)
-        else:
-            earlier.redo.append(key)
-    return earlier
-
-
-@contextmanager
-def _ctrl_c_held() -> Iterator[None]:
-    """Hold a Ctrl-C until the block ends, then raise it: runs.csv and settings.json are replaced together.
-
-    Each file is replaced atomically, the pair is not. Only where Python turns SIGINT into KeyboardInterrupt
-    (the main thread, the default handler); elsewhere the block runs as it is.
-    """
-    in_main = threading.current_thread() is threading.main_thread()
-    if not in_main or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        yield
-        return
-    held: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    if held:
-        raise KeyboardInterrupt
-
-
-class _Outputs:
-    """runs.csv and settings.json in --out, replaced (atomically) after each finished run and at the end.
-
-    runs.csv first: a crash between the two leaves a runs.csv whose settings.json is missing or older, which
-    --resume refuses (when the settings differ) rather than mixing rows of two settings.
-    """
-
-    def __init__(self, out: Path, settings: report.Settings, rows: list[dict[str, Any]]) -> None:
-        self.settings_path = out / report.SETTINGS_FILE
-        self.record = report.settings_record(settings)
-        self.writer = report.CsvWriter(out / "runs.csv", settings.algos, rows)
-
-    def add(self, rows: list[dict[str, Any]]) -> None:
-        with _ctrl_c_held():
-            self.writer.add(rows)
-            report.write_settings(self.settings_path, self.record)
-
-    def save(self) -> None:
-        with _ctrl_c_held():
-            self.writer.finalize()
-            report.write_settings(self.settings_path, self.record)
-
-
 # -------------------------------------------------------------------------------------------- runs
-def _announce(out: Path, settings: report.Settings, earlier: _Earlier, specs: list[RunSpec], backend: str) -> None:
+def _announce(out: Path, settings: report.Settings, earlier: Earlier, specs: list[RunSpec], backend: str) -> None:
     """One line on stderr: what runs, where (and what --resume keeps)."""
     if earlier.record is not None:
         redo = ", ".join(f"{algo} seed {seed}" for algo, seed in sorted(earlier.redo))
@@ -576,7 +328,7 @@ def _announce(out: Path, settings: report.Settings, earlier: _Earlier, specs: li
 
 
 def _run(
-    specs: list[RunSpec], outputs: _Outputs, args: argparse.Namespace, workers: int | None
+    specs: list[RunSpec], outputs: Outputs, args: argparse.Namespace, workers: int | None
 ) -> tuple[list[RunResult], bool]:
     """Run the specs, writing each finished run's rows at once; (the failed runs, whether Ctrl-C stopped it).
 
@@ -607,7 +359,7 @@ def _run(
 def _write_outputs(
     out: Path,
     settings: report.Settings,
-    outputs: _Outputs,
+    outputs: Outputs,
     failures: list[RunResult],
     interrupted: bool,
     has_model: bool,

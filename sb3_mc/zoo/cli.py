@@ -22,7 +22,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from sb3_mc.cli_common import CliError, check_env_id, import_packages, merge_packages
+from sb3_mc.cli.shared import CliError, check_env_id, import_packages, merge_packages
 from sb3_mc.common.env_ids import split_id
 from sb3_mc.zoo import defaults
 from sb3_mc.zoo.registry import ALGO, register

@@ -1,15 +1,16 @@
-"""What `sb3-mc` and `sb3-mc compare` share: one-line errors, argument types, output paths, env counts, env ids,
-`--env-kwargs` and `--gym-packages`.
+"""What the commands of `sb3-mc` (train, show, evaluate, compare) and `sb3-mc-zoo` share: one-line errors,
+argument types, output paths, env counts, env ids, `--env-kwargs` and `--gym-packages`.
 
-Both command modules import this one (and not each other's helpers), so that `sb3_mc.cli` can import
-`sb3_mc.compare.cli` at module level without an import circle. Everything here checks input before any work
-starts and reports it as a `CliError`: one line on stderr and exit code 2 (`run_command`).
+It imports nothing of the commands, so that `compare` and the zoo use it without loading them. Everything
+here checks input before any work starts and reports it as a `CliError`: one line on stderr and exit code 2
+(`run_command`).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import os
 import sys
@@ -28,6 +29,9 @@ from sb3_mc.common.env_ids import env_spec, import_gym_packages, split_id
 
 __all__ = [
     "MAX_PYTHON_ENVS",
+    "PLOTS_HINT",
+    "RECORDED_KWARGS",
+    "RECORDED_PACKAGES",
     "ArgumentParser",
     "CliError",
     "add_env_arguments",
@@ -39,6 +43,7 @@ __all__ = [
     "integer",
     "kwargs_text",
     "merge_packages",
+    "need_package",
     "number",
     "output_dir",
     "output_file",
@@ -50,6 +55,9 @@ __all__ = [
 ]
 
 INSTALL_HINT = "install it, or put its folder on PYTHONPATH"
+PLOTS_HINT = "pip install 'sb3-mc[plots]'"
+RECORDED_PACKAGES = "; added to the ones `train` recorded on the model"
+RECORDED_KWARGS = "the env kwargs recorded on the model"
 MAX_SEED = 2**32 - 1  # what numpy's and SB3's global seeding take
 MAX_PYTHON_ENVS = 100_000  # a DummyVecEnv steps its envs one by one in Python: more is no use, and slow to build
 SAMPLE_ENVS = 8  # envs built to measure what one takes in memory
@@ -217,6 +225,12 @@ def check_env_id(env_id: str) -> None:
             f"unknown env id {env_id!r} ({_one_line(error)}); if a package registers it, pass --gym-packages "
             f"MODULE, or give the id as MODULE:{name}"
         ) from None
+
+
+def need_package(module: str, option: str, hint: str) -> None:
+    """A CliError when `module` (which `option` needs) is not installed; `hint` says how to install it."""
+    if importlib.util.find_spec(module) is None:
+        raise CliError(f"{option} needs {module}, which is not installed: {hint}")
 
 
 # --------------------------------------------------------------------------------------- output paths

@@ -11,8 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_mc.common.exploring_starts import ExploringStarts
-from sb3_mc.text import grid_layout
+from sb3_mc.common.start_states import agent_states
 
 __all__ = ["VisitRecorder", "decision_states", "unvisited_line"]
 
@@ -20,17 +19,14 @@ __all__ = ["VisitRecorder", "decision_states", "unvisited_line"]
 def decision_states(env: gym.Env, n_states: int) -> np.ndarray:
     """The state indices where a policy acts, sorted.
 
-    Grid worlds: the free cells; toy-text envs (a model `unwrapped.P`): the states reachable from the env's
-    starts without the episode ending; Blackjack-v1: every hand the player can hold; other envs: every index.
+    Those of `sb3_mc.common.start_states.agent_states` (grid worlds: the free cells; toy-text envs: the states
+    reachable from the env's start without the episode ending; Blackjack-v1: every hand the player can hold);
+    every index for other envs.
     """
-    layout = grid_layout(env)
-    if layout is not None:
-        return np.asarray(layout.start_states, dtype=np.int64)
     try:
-        starts = ExploringStarts(env).start_states
-    except (ValueError, TypeError, KeyError, AttributeError):  # neither a toy-text model nor Blackjack
+        return agent_states(env)
+    except (ValueError, TypeError, KeyError, AttributeError):  # neither a grid, a toy-text model nor Blackjack
         return np.arange(n_states)
-    return np.unique(np.asarray(starts, dtype=np.int64))
 
 
 def _is_control(model: Any) -> bool:
