@@ -17,7 +17,7 @@ import numpy as np
 
 from envs.layout import MOVES, OBSTACLE, TERMINAL, GridLayout
 from sb3_mc.common.atomic import atomic_path
-from sb3_mc.text import BLACKJACK_DEALER, BLACKJACK_STATES, blackjack_index, grid_layout
+from sb3_mc.text import BLACKJACK_STATES, as_layout, blackjack_cells
 
 __all__ = [
     "save_blackjack_policy",
@@ -79,13 +79,6 @@ def _text_color(rgba: tuple[float, ...]) -> str:
 
 
 # ---------------------------------------------------------------------------------------- grid worlds
-def _as_layout(layout: Any) -> GridLayout:
-    found = grid_layout(layout)
-    if found is None:
-        raise ValueError(f"expected a GridLayout or a grid-world env, got {type(layout).__name__}")
-    return found
-
-
 def _grid_array(layout: GridLayout, array: Any, what: str, dtype: Any = np.float64) -> np.ndarray:
     """A per-state array of shape (n_states,), also accepted as (rows, cols)."""
     arr = np.asarray(array, dtype=dtype)
@@ -253,7 +246,7 @@ def save_grid_heatmap(
     ("no estimate") and get no arrow, nor do cells where `unknown` is set. `layout` may be a grid-world env.
     `values` and `policy` are per state (n_states,) or (rows, cols).
     """
-    layout = _as_layout(layout)
+    layout = as_layout(layout)
     values = _grid_array(layout, values, "values")
     policy = _grid_policy(layout, policy, "policy")
     unknown = None if unknown is None else _grid_array(layout, unknown, "unknown", dtype=bool)
@@ -300,7 +293,7 @@ def save_grid_comparison(
     `value_iteration(...).Q`) every action of a tie counts as optimal, without it only `optimal_policy`'s.
     NaN learned values are hatched.
     """
-    layout = _as_layout(layout)
+    layout = as_layout(layout)
     learned_values = _grid_array(layout, learned_values, "learned_values")
     optimal_values = _grid_array(layout, optimal_values, "optimal_values")
     learned_policy = _grid_policy(layout, learned_policy, "learned_policy")
@@ -461,14 +454,7 @@ def save_learning_curves(source: PathLike, path: PathLike, title: str | None = N
 # ------------------------------------------------------------------------------------------ Blackjack
 def _blackjack_grids(array: np.ndarray) -> dict[int, np.ndarray]:
     """(10, 10) grids per usable ace: row i is player sum 12 + i, column j is dealer card j + 1."""
-    grids = {}
-    for ace in (1, 0):
-        grid = np.empty((10, 10), dtype=array.dtype)
-        for i, total in enumerate(range(12, 22)):
-            for j, dealer in enumerate(BLACKJACK_DEALER):
-                grid[i, j] = array[blackjack_index(total, dealer, ace)]
-        grids[ace] = grid
-    return grids
+    return {ace: array[blackjack_cells(ace)] for ace in (1, 0)}
 
 
 def _blackjack_axes(ax: Any, title: str) -> None:

@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 
 from envs.layout import ARROWS, OBSTACLE, TERMINAL, GridLayout
+from sb3_mc.blackjack_model import N_STATES as BLACKJACK_STATES
+from sb3_mc.blackjack_model import state_index
 from sb3_mc.common.tabular_spaces import StateIndexer
 from sb3_mc.common.vec_attrs import first_env_attr
 
@@ -21,6 +23,22 @@ def grid_layout(env: Any) -> GridLayout | None:
             return layout
     layout = first_env_attr(env, "layout")
     return layout if isinstance(layout, GridLayout) else None
+
+
+class NotAGridError(TypeError, ValueError):
+    """A layout argument that is no grid world: a TypeError, and a ValueError as `sb3_mc.plots` raises for it."""
+
+
+def as_layout(layout: Any) -> GridLayout:
+    """The `GridLayout` of a layout, a grid-world env (also wrapped) or a VecEnv of grid worlds; `NotAGridError`
+    (a TypeError) for anything else, naming what is allowed."""
+    found = grid_layout(layout)
+    if found is None:
+        raise NotAGridError(
+            "expected a GridLayout, a grid-world env (GridWorldEnv, also wrapped) or a VecEnv of grid worlds "
+            f"(GridWorldVecEnv, a DummyVecEnv of them), got {type(layout).__name__}"
+        )
+    return found
 
 
 def _cells(layout: GridLayout, fill: Any) -> list[list[str]]:
@@ -39,8 +57,11 @@ def _cells(layout: GridLayout, fill: Any) -> list[list[str]]:
     return rows
 
 
-def policy_picture(layout: GridLayout, policy: np.ndarray, unknown: np.ndarray | None = None) -> str:
-    """Arrows of a deterministic policy: `^ > v <`, `#` obstacle, `*` terminal, `?` where `unknown` is set."""
+def policy_picture(layout: Any, policy: np.ndarray, unknown: np.ndarray | None = None) -> str:
+    """Arrows of a deterministic policy: `^ > v <`, `#` obstacle, `*` terminal, `?` where `unknown` is set.
+
+    `layout` may also be a grid-world env or a VecEnv of them (see `as_layout`)."""
+    layout = as_layout(layout)
     policy = np.asarray(policy)
 
     def arrow(s: int) -> str:
@@ -51,16 +72,22 @@ def policy_picture(layout: GridLayout, policy: np.ndarray, unknown: np.ndarray |
     return "\n".join(" ".join(row) for row in _cells(layout, arrow))
 
 
-def utilities(layout: GridLayout, values: np.ndarray, gamma: float) -> np.ndarray:
-    """Russell & Norvig's utilities `U(s) = R(s) + gamma * V(s)`; a terminal's utility is its reward."""
+def utilities(layout: Any, values: np.ndarray, gamma: float) -> np.ndarray:
+    """Russell & Norvig's utilities `U(s) = R(s) + gamma * V(s)`; a terminal's utility is its reward.
+
+    `layout` may also be a grid-world env or a VecEnv of them (see `as_layout`)."""
+    layout = as_layout(layout)
     values = np.asarray(values, dtype=np.float64)
     u = layout.reward_of + gamma * values
     u[layout.kind == TERMINAL] = layout.reward_of[layout.kind == TERMINAL]
     return u
 
 
-def value_picture(layout: GridLayout, values: np.ndarray, digits: int = 4, terminal_rewards: bool = True) -> str:
-    """A grid of numbers: `#` obstacle, terminals as their reward (`+1`, `-1`), `.` for NaN (no estimate)."""
+def value_picture(layout: Any, values: np.ndarray, digits: int = 4, terminal_rewards: bool = True) -> str:
+    """A grid of numbers: `#` obstacle, terminals as their reward (`+1`, `-1`), `.` for NaN (no estimate).
+
+    `layout` may also be a grid-world env or a VecEnv of them (see `as_layout`)."""
+    layout = as_layout(layout)
     values = np.asarray(values, dtype=np.float64)
     width = digits + 3
 
@@ -188,16 +215,23 @@ def state_table(
     return "\n".join(lines)
 
 
-#: Blackjack-v1: Tuple(Discrete(32), Discrete(11), Discrete(2)), state = (player_sum * 11 + dealer) * 2 + usable_ace.
+#: Blackjack-v1: Tuple(Discrete(32), Discrete(11), Discrete(2)); its states are numbered by
+#: `sb3_mc.blackjack_model.state_index` (BLACKJACK_STATES of them).
 BLACKJACK_SHAPE = (32, 11, 2)
-BLACKJACK_STATES = 32 * 11 * 2
 BLACKJACK_SUMS = tuple(range(21, 11, -1))
 BLACKJACK_DEALER = tuple(range(1, 11))
 
+#: The state index of a Blackjack-v1 observation `(player_sum, dealer, usable_ace)`: the model's own numbering.
+blackjack_index = state_index
 
-def blackjack_index(player_sum: int, dealer: int, usable_ace: int) -> int:
-    """The state index of a Blackjack-v1 observation `(player_sum, dealer, usable_ace)`."""
-    return (player_sum * 11 + dealer) * 2 + usable_ace
+
+def blackjack_cells(usable_ace: int) -> np.ndarray:
+    """The state indices (10, 10) of Sutton & Barto's Blackjack grids: row i is player sum 12 + i, column j is
+    dealer card j + 1 (`usable_ace` 1 or 0 chooses the grid)."""
+    return np.array(
+        [[state_index(total, dealer, usable_ace) for dealer in BLACKJACK_DEALER] for total in range(12, 22)],
+        dtype=np.int64,
+    )
 
 
 def blackjack_policy_text(policy: np.ndarray, unknown: np.ndarray | None = None) -> str:
@@ -223,7 +257,7 @@ def blackjack_policy_text(policy: np.ndarray, unknown: np.ndarray | None = None)
         for total in BLACKJACK_SUMS:
             row = f"{total:>3}"
             for dealer in BLACKJACK_DEALER:
-                state = blackjack_index(total, dealer, ace)
+                state = state_index(total, dealer, ace)
                 action = policy[state]
                 if action not in (0, 1):
                     raise ValueError(

@@ -186,6 +186,20 @@ def test_grid_functions_reject_non_grid_input(tmp_path, optimum):
         plots.save_grid_comparison(envs.GridWorldEnv().layout, optimum.V, None, np.zeros(3), None, tmp_path / "x.png")
 
 
+def test_text_pictures_take_a_layout_a_grid_world_env_or_a_vec_env_of_them(optimum):
+    world = envs.GridWorldEnv()
+    by_layout = text.utilities(world.layout, optimum.V, 1.0)
+    for given in (world, gym.make("GridWorld4x3-v0"), envs.GridWorldVecEnv(2)):
+        np.testing.assert_array_equal(text.utilities(given, optimum.V, 1.0), by_layout)
+        assert text.value_picture(given, by_layout) == text.value_picture(world.layout, by_layout)
+        assert text.policy_picture(given, optimum.policy) == text.policy_picture(world.layout, optimum.policy)
+    for wrong in (gym.make("FrozenLake-v1"), None, "GridWorld4x3-v0"):
+        with pytest.raises(TypeError, match="expected a GridLayout, a grid-world env .* or a VecEnv of grid worlds"):
+            text.utilities(wrong, np.zeros(12), 1.0)
+        with pytest.raises(TypeError, match="GridLayout"):
+            text.policy_picture(wrong, np.zeros(12, dtype=int))
+
+
 def test_grid_heatmap_needs_a_path(world, optimum):
     with pytest.raises(TypeError, match="path"):
         plots.save_grid_heatmap(world.layout, optimum.V)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_mc import blackjack_model as bm
+from sb3_mc.text import blackjack_cells
 
 SUMS = np.arange(12, 22)
 CARDS = np.arange(1, 11)
@@ -17,7 +17,7 @@ ACE_TITLES = {1: "usable ace", 0: "no usable ace"}
 
 def cell_indices(usable_ace: int) -> np.ndarray:
     """State indices (10, 10) of the cells: row i is player sum 12 + i, column j is dealer card j + 1."""
-    return np.array([[bm.state_index(int(s), int(c), usable_ace) for c in CARDS] for s in SUMS], dtype=np.int64)
+    return blackjack_cells(usable_ace)
 
 
 def figure_cells() -> np.ndarray:

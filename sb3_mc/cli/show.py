@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from sb3_mc.cli.model_view import describe, save_png
 from sb3_mc.cli.env_factory import make_eval_env
 from sb3_mc.cli.exact import optimum
+from sb3_mc.cli.model_view import describe, save_png
 from sb3_mc.cli.models import load_model
 from sb3_mc.cli.shared import PLOTS_HINT, RECORDED_KWARGS, need_package, output_file
 

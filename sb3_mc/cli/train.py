@@ -12,9 +12,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_mc.cli.model_view import describe
 from sb3_mc.cli.env_factory import make_eval_env, make_train_env
 from sb3_mc.cli.exact import dp_model, optimum, solve
+from sb3_mc.cli.model_view import describe
 from sb3_mc.cli.models import load_model
 from sb3_mc.cli.shared import (
     PLOTS_HINT,
