@@ -58,7 +58,7 @@ class ExactEvaluator:
 
     :param env: the plain env (no exploring starts: its start is where values are taken from)
     :param gamma: the discount
-    :param solution: an optimum already solved for this env and gamma (not solved again)
+    :param solution: an optimum already solved for this env and gamma (else solved when first needed)
     """
 
     def __init__(self, env: gym.Env, gamma: float, solution: Any = None) -> None:
@@ -68,11 +68,12 @@ class ExactEvaluator:
             from sb3_mc import blackjack_model as bm
 
             self.blackjack_rules = bm.rules_of(env)
+        self.why_no_model: str | None = None  # what dynamic programming found missing, for an env without a model
         try:
             self.model = dp_model(env)
-        except ValueError:
-            self.model = None
-        self.solution = solution
+        except ValueError as error:
+            self.model, self.why_no_model = None, str(error)
+        self._solution = solution
         self.start: np.ndarray | None = None
         self.states = np.zeros(0, dtype=np.int64)
         if self.model is None:
@@ -84,12 +85,17 @@ class ExactEvaluator:
         else:
             self.start = start_distribution(env, self.model.n_states)
         self.states = agent_states(env, start=None if self.blackjack_rules else self.start)
-        if self.solution is None:
-            self.solution = solve(self.model, self.gamma)
 
     @property
     def has_model(self) -> bool:
         return self.model is not None
+
+    @property
+    def solution(self) -> Any:
+        """The exact optimum (Q, V, policy); RuntimeError when it is unbounded or undefined, None without a model."""
+        if self._solution is None and self.model is not None:
+            self._solution = solve(self.model, self.gamma)
+        return self._solution
 
     @property
     def optimal_policy(self) -> np.ndarray:

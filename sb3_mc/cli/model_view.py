@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_mc.cli.exact import ExactEvaluator, dp_model
+from sb3_mc.cli.exact import ExactEvaluator
 from sb3_mc.cli.models import learned_policy_and_values
 from sb3_mc.cli.unvisited_states import decision_states, unvisited_line
 from sb3_mc.common.start_states import is_blackjack
@@ -79,8 +79,6 @@ def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
     """The exact V (dynamic programming) of the policy a prediction model evaluated, if the model holds it (an
     action table or action probabilities, not a callable) and the env has a model (Blackjack: sb3_mc's); else
     None."""
-    from sb3_mc.dp import policy_evaluation
-
     table = getattr(model, "_table", None)
     target = getattr(model, "target_policy", None)
     if table is not None:
@@ -90,7 +88,8 @@ def _target_values(model: Any, env: gym.Env) -> np.ndarray | None:
     else:
         return None
     try:
-        return policy_evaluation(dp_model(env), policy, gamma=float(model.gamma))
+        exact = ExactEvaluator(env, float(model.gamma))
+        return exact.values(policy) if exact.has_model else None
     except (ValueError, RuntimeError):
         return None
 

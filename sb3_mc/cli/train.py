@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_mc.cli.env_factory import make_eval_env, make_train_env
-from sb3_mc.cli.exact import dp_model, optimum, solve
+from sb3_mc.cli.exact import ExactEvaluator, optimum
 from sb3_mc.cli.model_view import describe
 from sb3_mc.cli.models import load_model
 from sb3_mc.cli.shared import (
@@ -46,10 +46,13 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
         return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)
     if spec == "optimal":
         try:
-            best = solve(dp_model(env), gamma).policy
-            return best + int(env.action_space.start)  # the evaluated policy holds the env's actions
+            exact = ExactEvaluator(env, gamma)
+            if not exact.has_model:
+                raise ValueError(exact.why_no_model)
+            best = exact.solution.policy
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
+        return best + int(env.action_space.start)  # the evaluated policy holds the env's actions
     candidates = [spec] if spec.endswith(".zip") else [spec, f"{spec}.zip"]
     if not any(Path(candidate).exists() for candidate in candidates):
         raise CliError(

@@ -55,7 +55,7 @@ def reachable_states(model: dict, initial: np.ndarray) -> np.ndarray:
     Those are the states an episode can really be in: it excludes holes and goals (entered only by a
     terminating move), CliffWalking's cliff cells (never entered) and Taxi's delivered-passenger states.
 
-    :param model: a toy-text model, `P[s][a] = [(prob, next_state, reward, terminated), ...]`
+    :param model: a toy-text model, `P[s][a] = [(prob, next_state, reward, terminated), ...]` (dicts or lists)
     :param initial: the start distribution over the states of `model`
     """
     n = len(model)
@@ -64,7 +64,8 @@ def reachable_states(model: dict, initial: np.ndarray) -> np.ndarray:
     seen[frontier] = True
     while frontier:
         s = frontier.pop()
-        for outcomes in model[s].values():
+        actions = model[s]
+        for outcomes in actions.values() if isinstance(actions, dict) else actions:
             for prob, nxt, _reward, terminated in outcomes:
                 if prob > 0 and not terminated and not seen[nxt]:
                     seen[nxt] = True
@@ -124,7 +125,7 @@ def agent_states(env: gym.Env, start: np.ndarray | None = None) -> np.ndarray:
         indexer = StateIndexer(env.observation_space)
         return np.unique([int(indexer.index(hand)[0][0]) for hand in blackjack_hands()])
     model = getattr(env.unwrapped, "P", None)
-    if not isinstance(model, dict):
+    if not isinstance(model, (dict, list, tuple)):
         raise ValueError(f"{env.unwrapped!r} has no toy-text model P: the states it can be in are not known")
     initial = start_distribution(env) if start is None else start
     return np.asarray(reachable_states(model, initial), dtype=np.int64)

@@ -8,7 +8,7 @@ every run import MODULE first: local workers and Ray tasks are fresh processes) 
 `add_parser(subparsers)` adds the subcommand to an argparse parser (`func=run_compare_command`);
 `python -m sb3_mc.compare ...` runs the same command on its own.
 
-The defaults are `sb3_mc.compare.runs.DEFAULT_CONFIG`; a `--config` YAML file updates them key by key:
+The defaults are `sb3_mc.compare.config.DEFAULT_CONFIG`; a `--config` YAML file updates them key by key:
 
     gamma: 1.0                 # one discount for every algorithm and for the DP optimum (default 0.999)
     mc:

@@ -64,6 +64,7 @@ class Evaluator:
         self.encoder = OneHotEncoder(probe.observation_space)
         self._one_hot_states: np.ndarray | None = None
         self.exact = ExactEvaluator(probe, self.gamma)
+        self.exact.solution  # noqa: B018  (solved now: an env DP cannot solve is refused before any run starts)
         probe.close()
         self._eval_env = None
 
