@@ -1,8 +1,17 @@
 """The `sb3-mc` command line: train, show, evaluate and compare Monte Carlo models (also `python -m sb3_mc`).
 
-One module per command (`train`, `show`, `evaluate`; `compare` is `sb3_mc.compare`), loaded when its command
-runs; `shared` holds the errors, argument types and input checks every command uses, `env_factory` the envs
-they make, `exact` the dynamic-programming evaluation, `describe` and `unvisited_states` what they print.
+One module per command (`train`, `show`, `evaluate`; `compare` is `sb3_mc.compare.cli`), loaded when its
+command runs, so that `--help` and bad input answer without loading the algorithms' modules. Beside them:
+
+- `shared`: errors, argument types and the input checks of every command (also compare's and the zoo's);
+- `env_factory`: the envs the commands make, one training-env factory for `train` and `compare`;
+- `exact`: the one exact (dynamic-programming) evaluator of `train`, `show` and `compare`;
+- `models`: loading a saved model with the env it was trained on;
+- `model_view`: the text and pictures of a model that `train` and `show` print and draw;
+- `unvisited_states`: the states training never visited, as `show` and `evaluate` report them.
+
+`build_parser` imports `sb3_mc.compare.cli` (for the compare subcommand) when it runs, not at import: compare
+imports `shared`, `env_factory` and `exact` from this package.
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> Any:
+    """`sb3_mc.cli.describe`, `load_model`, `make_train_env` and `make_eval_env`, from their modules."""
     if name in _LAZY:
         return getattr(importlib.import_module(f"sb3_mc.cli.{_LAZY[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -19,7 +19,7 @@ import numpy as np
 from sb3_mc.cli.shared import error_text
 from sb3_mc.common.start_states import agent_states, is_blackjack, start_distribution
 
-__all__ = ["PI_MAX_STATES", "ExactEvaluator", "dp_model", "optimum"]
+__all__ = ["PI_MAX_STATES", "ExactEvaluator", "dp_model", "optimum", "solve"]
 
 # Above this many states policy iteration needs many sparse solves (27 s at 300x300); value iteration is faster.
 PI_MAX_STATES = 20_000

@@ -1,4 +1,7 @@
-"""One (algorithm, seed) run of a comparison: the defaults, the training envs, the checkpoints and their metrics.
+"""One (algorithm, seed) run of a comparison: its spec, training env and model, and the rows of its checkpoints.
+
+The defaults are in `sb3_mc.compare.config` and the metrics in `sb3_mc.compare.evaluation` (their names are
+importable from here too).
 
 Every run trains one SB3 model and records a row at every checkpoint (every `eval_every` env steps and at the
 end of training):
@@ -7,11 +10,13 @@ end of training):
 - ``wall_time_s``: seconds spent in ``learn`` up to the checkpoint, *excluding* the time spent evaluating
   checkpoints (so adding checkpoints does not make an algorithm look slower);
 - ``policy_value``: the exact value (dynamic programming, :func:`sb3_mc.dp.policy_evaluation`) of the model's
-  deterministic greedy policy, averaged over the env's start distribution (``unwrapped.initial_state_distrib``
-  for the toy-text envs, the layout's ``start_state`` for the grid worlds);
+  deterministic greedy policy, averaged over the env's start distribution
+  (:func:`sb3_mc.common.start_states.start_distribution`: ``unwrapped.initial_state_distrib`` for the toy-text
+  envs, the layout's ``start_state`` for the grid worlds);
 - ``optimal_value``: the same for the dynamic-programming optimum;
-- ``optimal_action_fraction``: the share of the reachable non-terminal states (the grid world's free cells;
-  for toy-text envs the states reachable from the start without the episode ending) whose greedy action is
+- ``optimal_action_fraction``: the share of the states a policy acts in
+  (:func:`sb3_mc.common.start_states.agent_states`: the grid world's free cells; for toy-text envs the states
+  reachable from the start without the episode ending) whose greedy action is
   optimal, ties within 1e-9 of ``max_a Q*`` counting as optimal (at gamma = 1 an action that loops at no cost,
   such as FrozenLake's walking into a wall, ties with the best one without being optimal if taken forever: the
   value gap is the stricter measure there);
