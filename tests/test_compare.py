@@ -17,11 +17,11 @@ import pytest
 from gymnasium import spaces
 
 import envs
+from sb3_mc.cli.compare.cli import add_parser, build_parser, main, run_compare_command
+from sb3_mc.cli.compare.report import CsvWriter, read_rows
+from sb3_mc.cli.compare.runs import Evaluator, _resolve, merge_config
 from sb3_mc.cli.shared import CliError
 from sb3_mc.compare import COLUMNS, DEFAULT_CONFIG, OneHotEncoder, OneHotObservation, one_hot_space
-from sb3_mc.compare.cli import add_parser, build_parser, main, run_compare_command
-from sb3_mc.compare.report import CsvWriter, read_rows
-from sb3_mc.compare.runs import Evaluator, _resolve, merge_config
 from sb3_mc.dp import value_iteration
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -357,7 +357,7 @@ def test_a_module_colon_id_in_a_run(tmp_path):
 
 def test_compare_does_not_import_the_sb3_mc_command_line():
     check = (
-        "import sys; from sb3_mc.compare.cli import main; "
+        "import sys; from sb3_mc.cli.compare.cli import main; "
         "code = main(['--env', 'NoSuchEnv-v0', '--timesteps', '10', '--out', 'x']); "
         "print(code, 'sb3_mc.cli.train' in sys.modules)"
     )

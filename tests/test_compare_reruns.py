@@ -16,10 +16,10 @@ import matplotlib.figure
 import pytest
 from test_compare import ENV, PNG_SIGNATURE, compare
 
+from sb3_mc.cli.compare import backends
+from sb3_mc.cli.compare.cli import main
+from sb3_mc.cli.compare.report import read_rows
 from sb3_mc.cli.shared import CliError
-from sb3_mc.compare import backends
-from sb3_mc.compare.cli import main
-from sb3_mc.compare.report import read_rows
 
 # mc on the 4x3 world, 200 steps, a checkpoint every 100: 2 rows per run, well under a second each
 TINY = ["--env", ENV, "--algos", "mc", "--timesteps", "200", "--eval-every", "100", "--eval-episodes", "2"]

@@ -5,7 +5,7 @@ import pytest
 
 from sb3_mc import MonteCarloControl, OffPolicyMonteCarloControl
 from sb3_mc.cli import main
-from sb3_mc.compare.report import read_rows
+from sb3_mc.cli.compare.report import read_rows
 
 OPTIMAL_4X3 = [1, 1, 1, 0, 0, 0, 3, 3, 3]  # greedy actions of the free cells 0, 1, 2, 4, 6, 8, 9, 10, 11
 FREE = [0, 1, 2, 4, 6, 8, 9, 10, 11]

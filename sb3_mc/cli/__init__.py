@@ -1,6 +1,6 @@
 """The `sb3-mc` command line: train, show, evaluate and compare Monte Carlo models (also `python -m sb3_mc`).
 
-One module per command (`train`, `show`, `evaluate`; `compare` is `sb3_mc.compare.cli`), loaded when its
+One module per command (`train`, `show`, `evaluate`; `compare` is the package `sb3_mc.cli.compare`), loaded when its
 command runs, so that `--help` and bad input answer without loading the algorithms' modules. Beside them:
 
 - `shared`: errors, argument types and the input checks of every command (also compare's and the zoo's);
@@ -10,8 +10,8 @@ command runs, so that `--help` and bad input answer without loading the algorith
 - `model_view`: the text and pictures of a model that `train` and `show` print and draw;
 - `unvisited_states`: the states training never visited, as `show` and `evaluate` report them.
 
-`build_parser` imports `sb3_mc.compare.cli` (for the compare subcommand) when it runs, not at import: compare
-imports `shared`, `env_factory` and `exact` from this package.
+`build_parser` imports `sb3_mc.cli.compare.cli` (for the compare subcommand's options) when it runs, as it does the
+other commands' modules, so that `import sb3_mc.cli` stays light.
 """
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_gym_packages_argument(evaluate, RECORDED_PACKAGES)
     evaluate.set_defaults(func=_command("evaluate", "cmd_evaluate"))
 
-    from sb3_mc.compare.cli import add_parser as add_compare_parser  # compare imports this package's shared parts
+    from sb3_mc.cli.compare.cli import add_parser as add_compare_parser
 
     add_compare_parser(sub)
     return parser

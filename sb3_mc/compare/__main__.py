@@ -2,7 +2,7 @@
 
 import sys
 
-from sb3_mc.compare.cli import main
+from sb3_mc.cli.compare.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,6 +1,6 @@
 """One (algorithm, seed) run of a comparison: its spec, training env and model, and the rows of its checkpoints.
 
-The defaults are in `sb3_mc.compare.config` and the metrics in `sb3_mc.compare.evaluation` (their names are
+The defaults are in `sb3_mc.cli.compare.config` and the metrics in `sb3_mc.cli.compare.evaluation` (their names are
 importable from here too).
 
 Every run trains one SB3 model and records a row at every checkpoint (every `eval_every` env steps and at the
@@ -43,7 +43,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_mc.compare.config import (
+from sb3_mc.cli.compare.config import (
     ALGOS,
     DEFAULT_ALGOS,
     DEFAULT_CONFIG,
@@ -54,7 +54,7 @@ from sb3_mc.compare.config import (
     linear_schedule,
     merge_config,
 )
-from sb3_mc.compare.evaluation import COLUMNS, CheckpointRecorder, Evaluator, TablePredictor
+from sb3_mc.cli.compare.evaluation import COLUMNS, CheckpointRecorder, Evaluator, TablePredictor
 
 __all__ = [
     "ALGOS",
@@ -124,8 +124,8 @@ def make_training_env(spec: RunSpec, option: str | None = None) -> Any:
     observations (and rewards times `reward_scale`). More Python envs than fit are a CliError naming `option`.
     """
     import envs  # noqa: F401  (registers the grid worlds)
+    from sb3_mc.cli.compare.one_hot import OneHotObservation
     from sb3_mc.cli.env_factory import make_python_vec_env, make_train_env
-    from sb3_mc.compare.one_hot import OneHotObservation
 
     env_id, env_kwargs = spec.env_id, dict(spec.env_kwargs)
     option = option or f"config {spec.algo}.n_envs"

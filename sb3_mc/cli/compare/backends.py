@@ -16,8 +16,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from multiprocessing.process import BaseProcess
 from typing import Any
 
+from sb3_mc.cli.compare.runs import RunResult, RunSpec, configure_worker, run_one
 from sb3_mc.cli.shared import CliError
-from sb3_mc.compare.runs import RunResult, RunSpec, configure_worker, run_one
 
 __all__ = ["BACKENDS", "RAY_HINT", "default_workers", "run_all"]
 

@@ -50,9 +50,9 @@ class Evaluator:
 
     def __init__(self, env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episodes: int, eval_seed: int):
         import envs  # noqa: F401
+        from sb3_mc.cli.compare.one_hot import OneHotEncoder
         from sb3_mc.cli.exact import ExactEvaluator
         from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
-        from sb3_mc.compare.one_hot import OneHotEncoder
 
         self.env_id, self.env_kwargs, self.gamma = env_id, dict(env_kwargs), float(gamma)
         self.eval_episodes, self.eval_seed = int(eval_episodes), int(eval_seed)

@@ -8,7 +8,7 @@ every run import MODULE first: local workers and Ray tasks are fresh processes) 
 `add_parser(subparsers)` adds the subcommand to an argparse parser (`func=run_compare_command`);
 `python -m sb3_mc.compare ...` runs the same command on its own.
 
-The defaults are `sb3_mc.compare.config.DEFAULT_CONFIG`; a `--config` YAML file updates them key by key:
+The defaults are `sb3_mc.cli.compare.config.DEFAULT_CONFIG`; a `--config` YAML file updates them key by key:
 
     gamma: 1.0                 # one discount for every algorithm and for the DP optimum (default 0.999)
     mc:
@@ -31,6 +31,19 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from sb3_mc.cli.compare import backends, report
+from sb3_mc.cli.compare.config import (
+    ALGOS,
+    DEFAULT_ALGOS,
+    DEFAULT_CONFIG,
+    check_config,
+    load_config,
+    merge_config,
+    used_config,
+)
+from sb3_mc.cli.compare.evaluation import Evaluator
+from sb3_mc.cli.compare.out_folder import Earlier, Outputs, earlier_runs, entries, not_empty_message, out_mode
+from sb3_mc.cli.compare.runs import RunResult, RunSpec, make_model, make_training_env
 from sb3_mc.cli.shared import (
     ArgumentParser,
     CliError,
@@ -46,19 +59,6 @@ from sb3_mc.cli.shared import (
     run_command,
 )
 from sb3_mc.common.atomic import write_text
-from sb3_mc.compare import backends, report
-from sb3_mc.compare.config import (
-    ALGOS,
-    DEFAULT_ALGOS,
-    DEFAULT_CONFIG,
-    check_config,
-    load_config,
-    merge_config,
-    used_config,
-)
-from sb3_mc.compare.evaluation import Evaluator
-from sb3_mc.compare.out_folder import Earlier, Outputs, earlier_runs, entries, not_empty_message, out_mode
-from sb3_mc.compare.runs import RunResult, RunSpec, make_model, make_training_env
 
 __all__ = ["add_arguments", "add_parser", "build_parser", "load_config", "main", "run_compare_command"]
 

@@ -8,9 +8,9 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from sb3_mc.cli.compare import report
 from sb3_mc.cli.shared import CliError, error_text
 from sb3_mc.common.interrupts import shielded
-from sb3_mc.compare import report
 
 __all__ = ["Earlier", "Outputs", "earlier_runs", "entries", "not_empty_message", "out_mode"]
 

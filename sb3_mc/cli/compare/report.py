@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_mc.cli.compare.runs import COLUMNS, RunResult
 from sb3_mc.common.atomic import atomic_path, open_atomic, write_text
-from sb3_mc.compare.runs import COLUMNS, RunResult
 
 __all__ = [
     "SETTINGS_FILE",

@@ -1,0 +1,26 @@
+"""`sb3-mc compare`: MonteCarloControl against SB3's PPO and DQN on tabular envs, over seeds, in parallel.
+
+- `one_hot`: `OneHotObservation`, the wrapper that gives PPO and DQN one-hot observations;
+- `config`: the defaults (`DEFAULT_CONFIG`), a --config file read and checked, and the two merged;
+- `runs`: one (algorithm, seed) run: its training env (`sb3_mc.cli.env_factory`'s, one-hot for PPO / DQN) and model;
+- `evaluation`: the checkpoint metrics (`sb3_mc.cli.exact`'s exact scores, seeded returns) recorded as rows;
+- `out_folder`: what an earlier comparison left in --out (for --resume) and the files written as runs finish;
+- `backends`: running the runs in this process, a local process pool or Ray;
+- `report`: runs.csv, curves.png and summary.md;
+- `cli`: the `compare` subcommand (`add_parser`, `run_compare_command`); `python -m sb3_mc.compare` too.
+"""
+
+from sb3_mc.cli.compare.one_hot import OneHotEncoder, OneHotObservation, one_hot_space
+from sb3_mc.cli.compare.runs import ALGOS, COLUMNS, DEFAULT_CONFIG, RunResult, RunSpec, run_one
+
+__all__ = [
+    "ALGOS",
+    "COLUMNS",
+    "DEFAULT_CONFIG",
+    "OneHotEncoder",
+    "OneHotObservation",
+    "RunResult",
+    "RunSpec",
+    "one_hot_space",
+    "run_one",
+]
