@@ -113,7 +113,13 @@ CONTROL_CASES = [
 ]
 
 
-@pytest.mark.parametrize("kwargs, name", CONTROL_CASES, ids=[str(c[0]) for c in CONTROL_CASES])
+def case_id(kwargs: dict) -> str:
+    """A test id that is the same in every process (a function's repr holds its address, which pytest-xdist's
+    workers must agree on)."""
+    return str({key: "<function>" if callable(value) else value for key, value in kwargs.items()})
+
+
+@pytest.mark.parametrize("kwargs, name", CONTROL_CASES, ids=[case_id(c[0]) for c in CONTROL_CASES])
 def test_bad_constructor_arguments_are_refused(kwargs, name):
     with pytest.raises(ValueError, match=name):
         MonteCarloControl("TabularPolicy", grid(), **kwargs)

@@ -2,7 +2,7 @@
 
 Exact figures found here (dynamic programming on the model, gamma = 1):
 
-- optimal value of a hand from Gymnasium's deal: -0.0465560 (REFERENCE.md: -0.0466);
+- optimal value of a hand from Gymnasium's deal: -0.0465560 (-0.0466 to four places);
 - Figure 5.3's state (player 13 with a usable ace, dealer 2) under "stick only on 20 or 21": -0.2772042
   (the book's estimate, from 100 million episodes, is -0.27726: within its standard error of about 1e-4);
 - the exact optimal policy takes the book's Figure 5.2 action in all 200 cells (agreement 1.0). The closest
@@ -256,7 +256,7 @@ def test_optimal_value_from_the_deal(optimum):
     np.testing.assert_allclose(vi.V, optimum.V, atol=1e-10)
     assert np.array_equal(vi.policy, optimum.policy)
     assert bm.start_value(optimum.V) == pytest.approx(-0.0465560, abs=1e-7)
-    assert bm.start_value(optimum.V) == pytest.approx(-0.0466, abs=1e-4)  # REFERENCE.md
+    assert bm.start_value(optimum.V) == pytest.approx(-0.0466, abs=1e-4)  # the figure to four places
     with pytest.raises(ValueError):
         bm.start_value(np.zeros(280))
 

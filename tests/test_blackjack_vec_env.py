@@ -12,7 +12,6 @@ from collections import Counter
 import gymnasium as gym
 import numpy as np
 import pytest
-from stable_baselines3.common import env_checker
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecEnv, VecMonitor
@@ -152,17 +151,28 @@ def test_vec_monitor_and_check_nan_wrap():
     assert len(episodes) > 20 and all(r == reward == -1.0 for r, reward in episodes)  # always hitting busts
 
 
-def test_sb3_env_checker_pieces_accept_it():
-    # env_checker.check_env takes a single gym.Env; its space and observation checks apply to every table
+def test_its_spaces_and_every_observation_pass_what_sb3s_env_checker_checks():
+    # SB3's check_env takes a single gym.Env, and a VecEnv's copies cannot be stepped one by one, so its checks of
+    # the spaces and of each observation are made here on every table: spaces of gymnasium, no goal-conditioned
+    # env, and each table's observation from reset and step (and each terminal observation) a tuple in the space.
     env = BlackjackVecEnv(8, seed=0)
-    env_checker._check_spaces(env)
+    space = env.observation_space
+    assert isinstance(space, gym.spaces.Space) and isinstance(env.action_space, gym.spaces.Space)
+    assert space == gym.spaces.Tuple((gym.spaces.Discrete(32), gym.spaces.Discrete(11), gym.spaces.Discrete(2)))
+    assert env.action_space == gym.spaces.Discrete(2) and not hasattr(env, "compute_reward")
     obs = env.reset()
+    ends = 0
     for _ in range(5):
+        assert isinstance(obs, tuple) and len(obs) == 3
+        assert all(part.shape == (8,) and np.issubdtype(part.dtype, np.integer) for part in obs)
         for i in range(env.num_envs):
-            env_checker._check_obs(tuple(int(p[i]) for p in obs), env.observation_space, "reset")
+            assert space.contains(tuple(int(p[i]) for p in obs)), [p[i] for p in obs]
         obs, _, dones, infos = env.step(np.ones(8, dtype=int))
         for i in np.flatnonzero(dones):
-            env_checker._check_obs(infos[i]["terminal_observation"], env.observation_space, "step")
+            terminal = infos[i]["terminal_observation"]
+            assert isinstance(terminal, tuple) and space.contains(terminal), terminal
+            ends += 1
+    assert ends > 0  # always hitting busts within five cards: the terminal observations were checked
 
 
 def test_evaluate_policy_with_the_optimal_policy():

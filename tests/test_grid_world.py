@@ -1,6 +1,7 @@
 """Tests of the scalar grid world `envs.GridWorldEnv` and of its Gymnasium registration.
 
-The default world is the 4x3 world of Russell & Norvig (see /work/shared/REFERENCE.md):
+The default world is the 4x3 world of Russell & Norvig (Artificial Intelligence: A Modern Approach, 3rd ed.,
+Figure 17.1):
 
     0  1  2  3(+1)
     4  #  6  7(-1)

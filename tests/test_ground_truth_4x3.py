@@ -1,4 +1,6 @@
-"""Dynamic programming on the 4x3 world reproduces Russell & Norvig's figures (REFERENCE.md)."""
+"""Dynamic programming on the 4x3 world reproduces Russell & Norvig's figures (Artificial Intelligence: A Modern
+Approach, 3rd ed., Section 17.1: the optimal policy of Figure 17.2 for R = -0.04 and the utilities of Figure 17.3,
+gamma 1)."""
 
 import subprocess
 import sys

@@ -1,8 +1,9 @@
 """Tests of `sb3_mc.MonteCarloControl` as a Stable-Baselines3 algorithm, modelled on SB3's own test suite.
 
-Worlds used (see /work/shared/REFERENCE.md for the 4x3 world):
+Worlds used:
 
-- the 4x3 world (`GridWorld4x3-v0`, `GridWorldVecEnv`): 0 1 2 3(+1) / 4 # 6 7(-1) / 8 9 10 11, start 8;
+- the 4x3 world of Russell & Norvig (Artificial Intelligence: A Modern Approach, 3rd ed., Figure 17.1;
+  `GridWorld4x3-v0`, `GridWorldVecEnv`): 0 1 2 3(+1) / 4 # 6 7(-1) / 8 9 10 11, start 8;
   its optimal policy at gamma = 0.999 is RIGHT on 0-2, UP on 4, 6, 8 and LEFT on 9-11.
 - a 1x3 corridor with deterministic moves (`transition=eye(4)`): cells 0, 1 and the terminal 2 (+1); every other
   step pays -0.25 (exactly representable in float32, so the returns below are exact). UP and DOWN bump into the
@@ -516,10 +517,24 @@ def test_log_every_n_timesteps_calls_dump_logs():
 
 
 @pytest.mark.filterwarnings("ignore:rich is experimental")
-def test_progress_bar():
+def test_progress_bar(monkeypatch, capsys):
+    from stable_baselines3.common.callbacks import ProgressBarCallback
+
+    bars = []  # the bar of every ProgressBarCallback that learn starts
+    start = ProgressBarCallback._on_training_start
+
+    def recording_start(callback: ProgressBarCallback) -> None:
+        start(callback)
+        bars.append(callback.pbar)
+
+    monkeypatch.setattr(ProgressBarCallback, "_on_training_start", recording_start)
     model = make_model(GridWorldVecEnv(4, exploring_starts=True), seed=0)
     model.learn(400, progress_bar=True)
     assert model.num_timesteps == 400
+    (bar,) = bars  # progress_bar=True added SB3's callback, once
+    assert (bar.total, bar.n) == (400, 400)  # counted every step of the 4 envs, up to the whole budget
+    drawn = capsys.readouterr().out
+    assert "100%" in drawn and "400/400" in drawn  # rich drew the finished bar
 
 
 def test_logger_records_csv(tmp_path):
@@ -547,7 +562,7 @@ def test_logger_records_csv(tmp_path):
 
 
 def test_tensorboard_run_names(tmp_path):
-    pytest.importorskip("tensorboard")
+    pytest.importorskip("tensorboard", reason="tensorboard is a test dependency: pip install -e '.[dev]'")
     model = make_model("GridWorld4x3-v0", tensorboard_log=str(tmp_path), seed=0)
     model.learn(200, log_interval=1)
     model.learn(200, log_interval=1)

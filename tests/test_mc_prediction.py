@@ -1,6 +1,7 @@
 """Tests of `MonteCarloPrediction`: V of a given policy from the returns it earns (Sutton & Barto 5.1).
 
-Ground truth comes from exact dynamic programming (`sb3_mc.dp`) and /work/shared/REFERENCE.md. The 4x3 world:
+Ground truth comes from exact dynamic programming (`sb3_mc.dp`). The 4x3 world (Russell & Norvig, Artificial
+Intelligence: A Modern Approach, 3rd ed., Figure 17.1):
 
     0  1  2  3(+1)
     4  #  6  7(-1)
@@ -27,7 +28,7 @@ UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 START = 8
 FREE_STATES = [0, 1, 2, 4, 6, 8, 9, 10, 11]
 NEVER_ACTED_IN = [3, 5, 7]  # terminals and the obstacle: no action is ever taken there
-RANDOM_POLICY_START_VALUE = -1.547  # REFERENCE.md, gamma 1
+RANDOM_POLICY_START_VALUE = -1.547  # the equiprobable policy from the start at gamma 1 (policy evaluation: -1.5473)
 STICK, HIT = 0, 1
 BLACKJACK_SHAPE = (32, 11, 2)  # Tuple(Discrete(32), Discrete(11), Discrete(2)), indexed row-major
 

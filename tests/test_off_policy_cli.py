@@ -31,7 +31,14 @@ def test_show_and_evaluate_read_the_off_policy_model(trained, capsys):
     out = capsys.readouterr().out
     assert "> > > *" in out and "9 of 9 free cells" in out
     assert main(["evaluate", trained, "--episodes", "200", "--seed", "0"]) == 0
-    assert "mean" in capsys.readouterr().out
+    line = capsys.readouterr().out.splitlines()[0]
+    prefix, suffix = "GridWorld4x3-v0: mean return ", " over 200 episodes"
+    assert line.startswith(prefix) and line.endswith(suffix), line
+    mean, std = line.removeprefix(prefix).removesuffix(suffix).split(" +/- ")
+    assert len(mean.split(".")[1]) == len(std.split(".")[1]) == 4, line  # four decimals each
+    # The optimal policy's exact value from the start (2, 0) is 0.7453 (policy evaluation at gamma 1; the returns
+    # evaluate averages are undiscounted); 200 returns of spread below 0.5 put the mean within 0.1 of it.
+    assert abs(float(mean) - 0.7453) < 0.1 and 0 < float(std) < 0.5, line
 
 
 def test_the_off_policy_file_is_not_taken_for_an_on_policy_one(trained):

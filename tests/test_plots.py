@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-pytest.importorskip("matplotlib")
+pytest.importorskip("matplotlib", reason="the plots need matplotlib: pip install 'sb3-mc[plots]'")
 
 import matplotlib.image  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402

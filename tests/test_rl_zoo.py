@@ -157,6 +157,7 @@ def test_without_rl_zoo_the_command_says_what_to_install():
     assert result.returncode == 1 and len(lines) == 1 and INSTALL in lines[0], result.stderr
 
 
+@needs_zoo
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -173,6 +174,7 @@ def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, messag
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
 
 
+@needs_zoo
 def test_enjoy_of_a_run_that_is_not_there_lists_the_runs_that_are(tmp_path):
     (tmp_path / "mc" / "GridWorld4x3-v0_1").mkdir(parents=True)
     argv = ["enjoy", "--env", "GridWorld4x3-v0", "-f", str(tmp_path), "--exp-id", "9", "--no-render"]

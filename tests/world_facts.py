@@ -1,4 +1,5 @@
-"""Facts of the default 4x3 world that several test files check against (see shared/REFERENCE.md)."""
+"""Facts of the default 4x3 world (Russell & Norvig, Artificial Intelligence: A Modern Approach, 3rd ed., Figure
+17.1) that several test files check against."""
 
 import numpy as np
 
