@@ -376,9 +376,9 @@ def test_dealt_naturals_pay_as_the_real_env_and_the_model_say(sab, natural):
     env = gym.make("Blackjack-v1", sab=sab, natural=natural)
     env.reset(seed=11)
     base = env.unwrapped
-    for card in (1, 6, 10):
+    for card in (1, 6, 10):  # 1,500 hands a card: 4.5 standard errors are below 0.04, the rules differ by 0.1 or more
         rewards = []
-        for _ in range(3000):
+        for _ in range(1500):
             env.reset()
             base.player, base.dealer = [1, 10], [card, draw_card(base.np_random)]
             rewards.append(env.step(bm.STICK)[1])

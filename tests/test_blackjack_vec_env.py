@@ -227,7 +227,7 @@ def test_get_attr_env_method_env_is_wrapped():
 
 
 # ----------------------------------------------------------------------------------- starts
-def test_default_deal_is_gymnasiums(n=200_000):
+def test_default_deal_is_gymnasiums(n=50_000):  # 23 hands or more expected in each of the 270 cells
     env = BlackjackVecEnv(n, seed=5)
     dist = bm.initial_distribution()
     np.testing.assert_array_equal(env.initial_state_distrib, dist)

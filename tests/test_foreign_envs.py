@@ -77,7 +77,7 @@ def share_optimal(env_id: str, model: MonteCarloControl, gamma: float) -> float:
     "env_id, gamma, steps",
     [
         ("ClassicGridworld-v1", 1.0, 200_000),  # Russell & Norvig's 4x3 world, as the package writes it
-        ("19Walk-v0", 1.0, 100_000),  # rewards 0 until an end: -1 left, +1 right
+        ("19Walk-v0", 1.0, 40_000),  # rewards 0 until an end: -1 left, +1 right (15,000 suffice for seeds 0-7)
         ("LMaze-v0", 0.99, 400_000),  # deterministic maze, +1 at the goal: gamma < 1 makes the shortest way optimal
         ("CliffWalk-v1", 1.0, 200_000),  # -1 a step, -100 and back to the start for the cliff, no time limit
     ],
@@ -123,13 +123,14 @@ def test_an_env_that_cannot_be_randomised_is_reported_once_when_its_starts_are_s
 
 
 def test_fixed_starts_are_noticed_in_play():
-    # A VecEnv of the plain env says nothing about its starts: the first 100 episodes are watched.
+    # A VecEnv of the plain env says nothing about its starts: the first 100 episodes are watched (5,000 steps hold
+    # 150 to 290 episodes of these first policies, so the watch is over within the first learn).
     env = make_vec_env("ClassicGridworld-v1", n_envs=4, seed=0)
     model = MonteCarloControl("TabularPolicy", env, seed=0)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
-        model.learn(20_000)
-        model.learn(20_000)
+        model.learn(5_000)
+        model.learn(5_000)
     messages = [str(w.message) for w in record if "exploring_starts=True" in str(w.message)]
     assert len(messages) == 1
     assert "the same state" in messages[0] and "set_state" in messages[0] and "epsilon" in messages[0]
@@ -138,7 +139,7 @@ def test_fixed_starts_are_noticed_in_play():
         wrapped = MonteCarloControl(
             "TabularPolicy", make_vec_env("ClassicGridworld-v1", 4, 0, wrapper_class=randomised)
         )
-        wrapped.learn(20_000)
+        wrapped.learn(5_000)
     assert not [w for w in record if "exploring_starts=True" in str(w.message)]
 
 
@@ -146,7 +147,7 @@ def test_runs_are_reproducible():
     def q_table(seed: int) -> np.ndarray:
         env = make_vec_env("ClassicGridworld-v1", n_envs=4, seed=seed, wrapper_class=randomised)
         model = MonteCarloControl("TabularPolicy", env, seed=seed)
-        model.learn(8_000)
+        model.learn(2_000)  # 80-90 episodes: the tables of two seeds differ, those of one seed do not
         return model.q_table.copy()
 
     np.testing.assert_array_equal(q_table(3), q_table(3))

@@ -212,22 +212,36 @@ def wait_for(predicate, timeout: float) -> bool:
     return False
 
 
+def interrupt_while_training(command: list[str], folder: Path, trains_for: float = 2.0) -> tuple[int, str, str]:
+    """Run `command` (an `sb3-mc train`), send it SIGINT `trains_for` seconds after it has said it starts training,
+    and return its exit code, stdout and stderr. Waiting for that line, not a fixed time, keeps a slow start (the
+    imports on a busy machine) from being interrupted before learn has begun."""
+    out_path, err_path = folder / "stdout.txt", folder / "stderr.txt"
+    with out_path.open("w") as out, err_path.open("w") as err:
+        process = subprocess.Popen(
+            command, stdout=out, stderr=err, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        )
+        try:
+            began = wait_for(lambda: "training " in out_path.read_text() or process.poll() is not None, 120.0)
+            assert began and process.poll() is None, (out_path.read_text(), err_path.read_text())
+            assert not wait_for(lambda: process.poll() is not None, trains_for), err_path.read_text()
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=60)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    return process.returncode, out_path.read_text(), err_path.read_text()
+
+
 @pytest.mark.parametrize("with_log", [False, True])
 def test_ctrl_c_in_train_saves_what_was_learnt_and_exits_130(tmp_path, with_log):
     save, log = tmp_path / "m", tmp_path / "log"
     command = [sys.executable, "-m", "sb3_mc", "train", "--env", "GridWorld-v0", "--env-kwargs"]
     command += ['{"rows": 20, "cols": 20}', "--timesteps", "1000000000", "--no-progress", "--save", str(save)]
     command += ["--log-dir", str(log), "--log-interval", "1"] if with_log else []
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        started = wait_for(lambda: process.poll() is not None, 4.0)  # let it train a few seconds
-        assert not started, process.communicate()
-        process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=60)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 130, err
+    code, out, err = interrupt_while_training(command, tmp_path)
+    assert code == 130, err
     assert "Traceback" not in err and "interrupted after" in err and "the model is saved" in err
     assert f"saved to {save}.zip (interrupted after" in out
     model = MonteCarloControl.load(save)
@@ -238,11 +252,8 @@ def test_ctrl_c_in_train_saves_what_was_learnt_and_exits_130(tmp_path, with_log)
 
 def test_ctrl_c_in_train_without_save_says_nothing_was_saved(tmp_path):
     command = [sys.executable, "-m", "sb3_mc", "train", "--env", "GridWorld4x3-v0", "--timesteps", "1000000000"]
-    process = subprocess.Popen([*command, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3)
-    process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 130 and "nothing was saved (no --save)" in err and "Traceback" not in err
+    code, _, err = interrupt_while_training([*command, "--no-progress"], tmp_path, trains_for=1.0)
+    assert code == 130 and "nothing was saved (no --save)" in err and "Traceback" not in err
 
 
 def test_the_random_target_policy_follows_the_seed(tmp_path):
