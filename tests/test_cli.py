@@ -68,7 +68,8 @@ def test_prediction_of_the_random_policy_is_shown_beside_its_exact_values_and_ev
 ):
     path = tmp_path / "random"
     args = ["--env", "GridWorld4x3-v0", "--algo", "mc-prediction", "--policy", "random", "--timesteps", "200000"]
-    assert main(["train", *args, "--seed", "0", "--no-progress", "--save", str(path)]) == 0
+    # 16 envs: the 200,000 steps take a tenth of the time of one env's; mean errors 0.014-0.025 on seeds 0-3
+    assert main(["train", *args, "--n-envs", "16", "--seed", "0", "--no-progress", "--save", str(path)]) == 0
     capsys.readouterr()
     drawn = []
     comparison = plots.save_grid_comparison

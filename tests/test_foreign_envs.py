@@ -76,13 +76,15 @@ def share_optimal(env_id: str, model: MonteCarloControl, gamma: float) -> float:
 @pytest.mark.parametrize(
     "env_id, gamma, steps",
     [
-        ("ClassicGridworld-v1", 1.0, 200_000),  # Russell & Norvig's 4x3 world, as the package writes it
+        ("ClassicGridworld-v1", 1.0, 150_000),  # Russell & Norvig's 4x3 world, as the package writes it
         ("19Walk-v0", 1.0, 40_000),  # rewards 0 until an end: -1 left, +1 right (15,000 suffice for seeds 0-7)
         ("LMaze-v0", 0.99, 400_000),  # deterministic maze, +1 at the goal: gamma < 1 makes the shortest way optimal
-        ("CliffWalk-v1", 1.0, 200_000),  # -1 a step, -100 and back to the start for the cliff, no time limit
+        ("CliffWalk-v1", 1.0, 150_000),  # -1 a step, -100 and back to the start for the cliff, no time limit
     ],
 )
 def test_exploring_starts_through_a_state_setter_reach_the_optimal_policy(env_id, gamma, steps):
+    # Budgets, measured on seeds 0-3: 100,000 steps reach the optimum of the 4x3 world and of the cliff (50,000 not
+    # always), 200,000 that of the L-maze on three seeds of four; 19Walk's 15,000 on seeds 0-7.
     env = make_vec_env(env_id, n_envs=8, seed=0, wrapper_class=randomised)
     model = MonteCarloControl("TabularPolicy", env, gamma=gamma, seed=0)
     with warnings.catch_warnings():
