@@ -2,7 +2,7 @@
 
 Exact figures found here (dynamic programming on the model, gamma = 1):
 
-- optimal value of a hand from Gymnasium's deal: -0.0465560 (REFERENCE.md: -0.0466);
+- optimal value of a hand from Gymnasium's deal: -0.0465560 (-0.0466 to four places);
 - Figure 5.3's state (player 13 with a usable ace, dealer 2) under "stick only on 20 or 21": -0.2772042
   (the book's estimate, from 100 million episodes, is -0.27726: within its standard error of about 1e-4);
 - the exact optimal policy takes the book's Figure 5.2 action in all 200 cells (agreement 1.0). The closest
@@ -283,7 +283,7 @@ def test_optimal_value_from_the_deal(optimum):
     np.testing.assert_allclose(vi.V, optimum.V, atol=1e-10)
     assert np.array_equal(vi.policy, optimum.policy)
     assert bm.start_value(optimum.V) == pytest.approx(-0.0465560, abs=1e-7)
-    assert bm.start_value(optimum.V) == pytest.approx(-0.0466, abs=1e-4)  # REFERENCE.md
+    assert bm.start_value(optimum.V) == pytest.approx(-0.0466, abs=1e-4)  # the figure to four places
     with pytest.raises(ValueError):
         bm.start_value(np.zeros(280))
 
@@ -403,9 +403,9 @@ def test_dealt_naturals_pay_as_the_real_env_and_the_model_say(sab, natural):
     env = gym.make("Blackjack-v1", sab=sab, natural=natural)
     env.reset(seed=11)
     base = env.unwrapped
-    for card in (1, 6, 10):
+    for card in (1, 6, 10):  # 1,500 hands a card: 4.5 standard errors are below 0.04, the rules differ by 0.1 or more
         rewards = []
-        for _ in range(3000):
+        for _ in range(1500):
             env.reset()
             base.player, base.dealer = [1, 10], [card, draw_card(base.np_random)]
             rewards.append(env.step(bm.STICK)[1])
