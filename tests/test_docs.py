@@ -56,11 +56,11 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
         ("--seeds 5 --timesteps 200000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1"),
         ("--seeds 8 --timesteps 200000", "--seeds 2 --timesteps 2000 --eval-every 1000 --workers 1"),
     ],
-    ("docs/dp.md", 2): [("--worlds 4x3 grid100", "--worlds 4x3")],
+    ("docs/dp.md", 3): [("--worlds 4x3 grid100", "--worlds 4x3")],
     ("docs/other_envs.md", 3): [("--timesteps 100000", "--timesteps 2000 --eval-every 1000 --workers 1")],
     ("docs/other_envs.md", 5): [("--timesteps 200000", "--timesteps 5000")],
     ("docs/other_envs.md", 6): [("400_000", "5_000")],
-    ("docs/results.md", 8): [("--n-envs 4096 --steps 2000 --repeats 5", "--n-envs 64 --steps 20 --repeats 1")],
+    ("docs/results.md", 9): [("--n-envs 4096 --steps 2000 --repeats 5", "--n-envs 64 --steps 20 --repeats 1")],
     ("docs/rl_zoo.md", 2): [
         ("-n 500000", "-n 16000"),
         ("--eval-freq 50000", "--eval-freq 8000"),
