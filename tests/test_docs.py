@@ -79,6 +79,8 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
 EXPECT: dict[tuple[str, int], list[str]] = {
     ("README.md", 7): ["Mean reward:"],
     ("docs/algorithms.md", 1): ["(12, 4)", "mean return"],
+    ("docs/algorithms.md", 4): ["(704,)"],
+    ("docs/algorithms.md", 7): ["(12, 4)", "(704,)"],
     ("docs/compare.md", 1): ["| mc |", "| ppo |", "| dqn |"],
     ("docs/compare.md", 2): ["| mc |", "| dqn |", "learning_rate: lin_5e-4"],
     ("docs/other_envs.md", 3): [
