@@ -16,7 +16,8 @@ SMALLER lists, per (page, block number), the budgets a block runs with here inst
 `(old, new)` pair is a plain text replacement, and `old` must occur in the block. A ```text block right after a
 block (nothing but blank lines between) is its output: every line of it but `...` must be in what the block
 prints, unless the block runs with smaller budgets; EXPECT lists, per block, more text its output must contain.
-Blocks that take more than a few seconds even then (worker processes, PPO, RL Zoo) are marked `slow`.
+Blocks that take more than a few seconds even then (worker processes, PPO, RL Zoo) are marked `slow` (a marker
+registered in pyproject.toml: `pytest -m 'not slow'` leaves them out).
 """
 
 from __future__ import annotations
