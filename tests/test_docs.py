@@ -16,7 +16,8 @@ SMALLER lists, per (page, block number), the budgets a block runs with here inst
 `(old, new)` pair is a plain text replacement, and `old` must occur in the block. A ```text block right after a
 block (nothing but blank lines between) is its output: every line of it but `...` must be in what the block
 prints, unless the block runs with smaller budgets; EXPECT lists, per block, more text its output must contain.
-Blocks that take more than a few seconds even then (worker processes, PPO, RL Zoo) are marked `slow`.
+Blocks that take more than a few seconds even then (worker processes, PPO, RL Zoo) are marked `slow` (a marker
+registered in pyproject.toml: `pytest -m 'not slow'` leaves them out).
 """
 
 from __future__ import annotations
@@ -56,11 +57,11 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
         ("--seeds 5 --timesteps 200000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1"),
         ("--seeds 8 --timesteps 200000", "--seeds 2 --timesteps 2000 --eval-every 1000 --workers 1"),
     ],
-    ("docs/dp.md", 2): [("--worlds 4x3 grid100", "--worlds 4x3")],
+    ("docs/dp.md", 3): [("--worlds 4x3 grid100", "--worlds 4x3")],
     ("docs/other_envs.md", 3): [("--timesteps 100000", "--timesteps 2000 --eval-every 1000 --workers 1")],
     ("docs/other_envs.md", 5): [("--timesteps 200000", "--timesteps 5000")],
     ("docs/other_envs.md", 6): [("400_000", "5_000")],
-    ("docs/results.md", 8): [("--n-envs 4096 --steps 2000 --repeats 5", "--n-envs 64 --steps 20 --repeats 1")],
+    ("docs/results.md", 9): [("--n-envs 4096 --steps 2000 --repeats 5", "--n-envs 64 --steps 20 --repeats 1")],
     ("docs/rl_zoo.md", 2): [
         ("-n 500000", "-n 16000"),
         ("--eval-freq 50000", "--eval-freq 8000"),
@@ -79,6 +80,8 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
 EXPECT: dict[tuple[str, int], list[str]] = {
     ("README.md", 7): ["Mean reward:"],
     ("docs/algorithms.md", 1): ["(12, 4)", "mean return"],
+    ("docs/algorithms.md", 4): ["(704,)"],
+    ("docs/algorithms.md", 7): ["(12, 4)", "(704,)"],
     ("docs/compare.md", 1): ["| mc |", "| ppo |", "| dqn |"],
     ("docs/compare.md", 2): ["| mc |", "| dqn |", "learning_rate: lin_5e-4"],
     ("docs/other_envs.md", 3): [
