@@ -16,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from envs import blackjack_model
 from envs.layout import GridLayout
 from sb3_mc.common.tabular_spaces import StateIndexer
 
@@ -39,9 +40,10 @@ def is_blackjack(env: Any) -> bool:
 
 
 def blackjack_hands() -> list[tuple[int, int, int]]:
-    """Every (player sum, dealer card, usable ace) the player can face: hard 4-21 and soft 12-21, dealer 1-10."""
-    totals = [(t, 0) for t in range(4, 22)] + [(t, 1) for t in range(12, 22)]
-    return [(t, d, a) for t, a in totals for d in range(1, 11)]
+    """Every (player sum, dealer card, usable ace) the player can face (`envs.blackjack_model.reachable_states`:
+    hard 4-21 and soft 12-21, dealer 1-10), hard hands first, then by sum and dealer card: the order in which
+    exploring starts draw them."""
+    return sorted(blackjack_model.reachable_states(), key=lambda hand: (hand[2], hand[0], hand[1]))
 
 
 def _layout(env: Any) -> GridLayout | None:
