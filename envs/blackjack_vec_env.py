@@ -55,7 +55,7 @@ def check_start_state(obs: Any) -> Observation:
         raise ValueError(f"start state {obs!r} is not a (sum, dealer card, usable ace) tuple of integers")
     if values not in _REACHABLE:
         raise ValueError(f"start state {obs!r} cannot occur in play; allowed: {ALLOWED_STARTS}")
-    return values  # type: ignore[return-value]
+    return values
 
 
 def _start_arrays(states: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,7 +68,7 @@ def _start_arrays(states: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray
     return sums - 10 * aces, aces.astype(bool), cards
 
 
-class BlackjackTable(CopyView, gym.Env):
+class BlackjackTable(CopyView, gym.Env):  # type: ignore[override]  # a copy's shared attributes are read-only
     """Table `index` of a `BlackjackVecEnv` as a scalar env: what `get_attr`, `set_attr`, `env_method` act on.
 
     Its own `observation` (the hand: settable to any hand the player can hold, which the table then plays on

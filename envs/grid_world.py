@@ -94,8 +94,8 @@ class GridWorldEnv(gym.Env):
         self.layout = GridLayout(rows, cols, obstacles, terminals, step_reward, transition, start)
         rendering.check_picture_fits(self.layout, render_mode)
         self.render_mode = render_mode
-        self.observation_space = spaces.Discrete(self.layout.n_states)
-        self.action_space = spaces.Discrete(4)
+        self.observation_space: spaces.Discrete = spaces.Discrete(self.layout.n_states)
+        self.action_space: spaces.Discrete = spaces.Discrete(4)
         self._model: dict | None = None
         self._cdf = np.cumsum(self.layout.transition, axis=1).tolist()
         self._move = self.layout.move

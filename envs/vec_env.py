@@ -25,7 +25,7 @@ _PER_COPY_STATE = frozenset({"s", "lastaction"})
 WORLD_PARAMETERS = tuple(name for name in inspect.signature(GridWorldEnv).parameters if name != "render_mode")
 
 
-class GridWorldCopy(CopyView, GridWorldEnv):
+class GridWorldCopy(CopyView, GridWorldEnv):  # type: ignore[override]  # a copy's shared attributes are read-only
     """Copy `index` of a `GridWorldVecEnv` as a `GridWorldEnv`: what `get_attr`, `set_attr`, `env_method` act on.
 
     Its own `s` (settable to a free, non-terminal cell: the next step starts there) and `lastaction`; the
@@ -44,11 +44,11 @@ class GridWorldCopy(CopyView, GridWorldEnv):
         self._vec._place(self._index, state)
 
     @property
-    def lastaction(self) -> int | None:
+    def lastaction(self) -> int | None:  # type: ignore[override]  # read-only on a copy: only step() sets it
         """The action of this copy's last step, None at the start of an episode (as `GridWorldEnv` has it)."""
         return self._vec._last_action(self._index)
 
-    @property
+    @property  # type: ignore[misc]  # read-only on a copy: the model is the VecEnv's
     def P(self) -> dict:
         """The model all copies share (`GridWorldEnv.P` is made on first use; so is this)."""
         return self._vec.P
@@ -109,7 +109,7 @@ class GridWorldVecEnv(NativeVecEnv):
         self._layout_names = frozenset(self.layout.kwargs())
         self.world_names = frozenset(vars(self._proto)).union(self._layout_names, {"P"}) - _PER_COPY_STATE
         super().__init__(n_envs, self._proto.observation_space, self._proto.action_space, seed, render_mode)
-        self.metadata = {"render_modes": [render_mode] if render_mode else [], "render_fps": 4}
+        self.metadata: dict[str, Any] = {"render_modes": [render_mode] if render_mode else [], "render_fps": 4}
         n = self.num_envs
         self._state = np.full(n, self.layout.start_state, dtype=np.int64)
         self._ep_return = np.zeros(n)
@@ -232,7 +232,7 @@ class GridWorldVecEnv(NativeVecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [rendering.rgb(self.layout, int(s)) for s in self._state]
 
-    def render(self, mode: str | None = None) -> np.ndarray | str | None:
+    def render(self, mode: str | None = None) -> np.ndarray | str | None:  # type: ignore[override]  # + 'ansi' text
         if (mode or self.render_mode) == "ansi":
             return "\n".join(rendering.ansi(self.layout, int(s)) for s in self._state)
         return super().render(mode)

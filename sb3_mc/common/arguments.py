@@ -23,7 +23,7 @@ __all__ = ["check_construction_arguments", "check_device", "check_env_spaces"]
 
 
 def check_construction_arguments(
-    algorithm: type,
+    algorithm: type[Any],  # a TabularMonteCarlo subclass (not imported: it imports this module)
     policy: Any,
     env: Any,
     policy_kwargs: Any,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import TypeVar
 
 import numpy as np
 
@@ -27,6 +28,8 @@ class EpisodeBatch:
 
 # The fields of an `EpisodeBatch` (and its subclasses) with one entry per episode; the others are (time, episode).
 _PER_EPISODE = ("lengths", "envs")
+
+_Log = TypeVar("_Log", bound="EpisodeLog")  # `restore` gives a log of the class it is called on
 
 
 class EpisodeLog:
@@ -126,6 +129,7 @@ class EpisodeLog:
 
     def pop_pending(self) -> tuple[EpisodeBatch, np.ndarray]:
         """All pending episodes as one batch (in the order they ended), with their truncation flags."""
+        ends: int | np.ndarray
         if len(self._pending) == 1:
             envs, starts, end, truncated = self._pending[0]
             ends = end
@@ -172,7 +176,7 @@ class EpisodeLog:
         }
 
     @classmethod
-    def restore(cls, running: dict[str, np.ndarray]) -> EpisodeLog:
+    def restore(cls: type[_Log], running: dict[str, np.ndarray]) -> _Log:
         """A log whose running episodes are those of `running()` (what a saved model was in the middle of)."""
         lengths = np.asarray(running["lengths"], dtype=np.int64)
         longest = int(lengths.max(initial=0))

@@ -8,7 +8,7 @@ later, in `StateIndexer.index_batch`, for what survives its buffers).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +34,7 @@ class CheckedObservations(gym.Wrapper):
         self._check(obs, "reset()")
         return obs, info
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         result = self.env.step(action)
         self._steps += 1
         self._check(result[0], f"step {self._steps} of the episode")

@@ -49,7 +49,7 @@ def _layout(env: Any) -> GridLayout | None:
     return layout if isinstance(layout, GridLayout) else None
 
 
-def reachable_states(model: dict, initial: np.ndarray) -> np.ndarray:
+def reachable_states(model: dict | list | tuple, initial: np.ndarray) -> np.ndarray:
     """The states (sorted) reachable from those where `initial` > 0 through transitions that do not end the episode.
 
     Those are the states an episode can really be in: it excludes holes and goals (entered only by a

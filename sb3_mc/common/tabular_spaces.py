@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -47,7 +47,8 @@ class StateIndexer:
                     f"{SUPPORTED}"
                 )
             self.kind = "tuple"
-            sizes, starts = [int(s.n) for s in space.spaces], [int(s.start) for s in space.spaces]
+            subs = cast("tuple[spaces.Discrete, ...]", space.spaces)  # checked just above
+            sizes, starts = [int(s.n) for s in subs], [int(s.start) for s in subs]
         else:
             raise ValueError(f"unsupported observation space {space}: tabular methods need {SUPPORTED}")
         self.sizes = np.array(sizes, dtype=np.int64)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from types import FrameType
 
 import stable_baselines3
 
@@ -15,7 +16,8 @@ _LIBRARIES = tuple(
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:
     """`warnings.warn` at the nearest frame outside sb3_mc and SB3 (whose `predict`, `learn` call ours)."""
-    frame, level = sys._getframe(1), 2
+    frame: FrameType | None = sys._getframe(1)
+    level = 2
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_LIBRARIES):
         frame, level = frame.f_back, level + 1
     warnings.warn(message, category, stacklevel=level)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from sb3_mc.dp.model import TabularModel
@@ -59,7 +61,7 @@ def greedy_policy_that_ends(model: TabularModel, Q: np.ndarray, tol: float = TIE
     policy = np.argmax(tied, axis=1).astype(np.int64)
     P = model.P_csr
     ends = tied & (np.asarray(P.sum(axis=1)).reshape(S, A) < 1.0 - 1e-12)
-    ranked = ends.any(axis=1)
+    ranked = cast(np.ndarray, ends.any(axis=1))  # axis=1 of a 2-D array: an array, not a scalar
     policy[ranked] = np.argmax(ends[ranked], axis=1)
     frontier = ranked.copy()
     while frontier.any():

@@ -44,6 +44,10 @@ class TabularPolicy(SavedTableKeys, BasePolicy):
         "count_tensor": "visit_counts",
         "greedy_tensor": "greedy_actions",
     }
+    q_tensor: th.Tensor  # the buffers registered in __init__
+    weight_tensor: th.Tensor
+    count_tensor: th.Tensor
+    greedy_tensor: th.Tensor
 
     def __init__(
         self,
@@ -54,6 +58,7 @@ class TabularPolicy(SavedTableKeys, BasePolicy):
         **kwargs: Any,
     ) -> None:
         check_tabular_spaces(observation_space, action_space)
+        assert isinstance(action_space, spaces.Discrete)  # check_tabular_spaces made sure
         if kwargs:
             raise ValueError(f"TabularPolicy takes epsilon and q_init only; unexpected policy_kwargs {sorted(kwargs)}")
         epsilon = check_unit_interval("policy_kwargs epsilon", epsilon, low_open=False)
@@ -150,7 +155,8 @@ class TabularPolicy(SavedTableKeys, BasePolicy):
             "(sb3_mc.ExploringStarts) so that every state the env can be in is visited",
         )
 
-    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:  # type: ignore[override]
+        # (SB3 allows a dict of tensors; a tabular observation is one tensor of state indices)
         states = observation.to(th.int64).reshape(-1).cpu().numpy()
         return th.as_tensor(self.act(states, deterministic) + self.action_start)
 

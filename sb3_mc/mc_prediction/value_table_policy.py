@@ -8,6 +8,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
 
 from envs.memory import check_fits
 from sb3_mc.common.saved_tables import SavedTableKeys
@@ -29,6 +30,9 @@ class ValueTablePolicy(SavedTableKeys, BasePolicy):
     """
 
     SAVED_KEYS = {"value_tensor": "value_table", "weight_tensor": "weight_table", "count_tensor": "visit_counts"}
+    value_tensor: th.Tensor  # the buffers registered in __init__
+    weight_tensor: th.Tensor
+    count_tensor: th.Tensor
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> None:
         check_tabular_spaces(observation_space, action_space)
@@ -55,7 +59,7 @@ class ValueTablePolicy(SavedTableKeys, BasePolicy):
     def counts(self) -> np.ndarray:
         return self.count_tensor.numpy()
 
-    def _predict(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         raise NotImplementedError("a ValueTablePolicy does not act: use MonteCarloPrediction.predict")
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
