@@ -62,6 +62,7 @@ class LongEpisodeCuts(BaseAlgorithm):
         """Reset single envs of the VecEnv where it allows it; the observations with their new first ones."""
         if not self._can_reset_envs:
             return obs
+        assert self.env is not None  # called while learning
         try:
             results = self.env.env_method("reset", indices=envs.tolist())
         except (AttributeError, NotImplementedError, TypeError, ValueError):

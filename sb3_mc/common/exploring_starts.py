@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -88,6 +88,7 @@ def _initial_distribution(env: gym.Env) -> np.ndarray:
     move it, and every episode would silently start where the env left it.
     """
     base, space = env.unwrapped, env.observation_space
+    assert isinstance(space, gym.spaces.Discrete)  # only toy-text envs come here, their space checked Discrete
     declared = declared_start_distribution(env)
     if declared is not None and getattr(base, "layout", None) is not None:
         return declared  # a grid world: its state is set through `s` by design
@@ -153,6 +154,7 @@ class ExploringStarts(gym.Wrapper):
         if start_states is None and default is None:
             default = [self.indexer.observation(s) for s in range(self.indexer.n_states)]
         chosen = default if start_states is None else list(start_states)
+        assert chosen is not None  # without start_states, default was filled in just above
         self._starts = self._check_starts(chosen, allowed=None if start_states is None else default)
         self._start_index = {int(i): k for k, i in enumerate(self._start_ids.tolist())}
         #: False: episodes start where the env starts them (a model switches this with `learn`, see below)
@@ -192,11 +194,12 @@ class ExploringStarts(gym.Wrapper):
         start = (options or {}).get("start")
         if start is not None:
             start = self._given_start(start)
+            assert options is not None  # the start came from them
             options = {k: v for k, v in options.items() if k != "start"} or None
         obs, info = self.env.reset(seed=seed, options=options)
         if start is None and not self.active:
             return obs, info
-        base = self.env.unwrapped
+        base: Any = self.env.unwrapped  # a toy-text env keeps its state in `s` (checked on wrapping)
         if start is None:
             start = self._starts[int(base.np_random.integers(len(self._starts)))]
         if self.kind == "toy_text":
@@ -206,6 +209,7 @@ class ExploringStarts(gym.Wrapper):
             return int(start), info
         if self.kind == "blackjack":
             return self._deal_blackjack(base, start), info
+        assert self._set_state is not None  # the kind is "custom"
         result = self._set_state(self.env, start)
         return (start if result is None else result), info
 
@@ -342,4 +346,4 @@ def _switch(env: gym.Env, on: bool) -> None:
     if wrapper is not None:
         wrapper.active = on
     else:
-        env.unwrapped.exploring_starts = on
+        cast(Any, env.unwrapped).exploring_starts = on  # an env with its own exploring starts (a grid world)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -81,6 +81,18 @@ def check_non_negative(name: str, value: Any) -> float:
     if not (number >= 0.0 and math.isfinite(number)):
         raise HyperparameterError(f"{name} must be a finite number >= 0, got {value!r}")
     return number
+
+
+@overload
+def check_integer(
+    name: str, value: Any, low: int = 1, high: int | None = None, none_ok: Literal[False] = False
+) -> int: ...
+
+
+@overload
+def check_integer(
+    name: str, value: Any, low: int = 1, high: int | None = None, none_ok: bool = False
+) -> int | None: ...
 
 
 def check_integer(name: str, value: Any, low: int = 1, high: int | None = None, none_ok: bool = False) -> int | None:

@@ -13,7 +13,7 @@ import os
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -78,6 +78,7 @@ class Persistence(BaseAlgorithm):
 
     log_class: ClassVar[type[EpisodeLog]]
     _log: EpisodeLog | None
+    _at_start: np.ndarray | None  # which envs start an episode at the next step, beside the log
 
     _checked_hyperparameters: Callable[[], None]  # of TabularMonteCarlo
 
@@ -101,6 +102,7 @@ class Persistence(BaseAlgorithm):
         check_env_spaces(env)
         had = (env_identity(self.env) if self.env is not None else None) or getattr(self, "_env_identity", None)
         super().set_env(checked(env) if isinstance(env, gym.Env) else env, force_reset=force_reset)
+        assert self.env is not None  # set just above
         if self.num_timesteps > 0:  # a model that has learnt nothing yet is not another env's
             warn_if_other_env(had, self.env, "the model", into="is set to")
         if force_reset or self._log is None or self._log.n_envs != self.env.num_envs:
@@ -117,7 +119,7 @@ class Persistence(BaseAlgorithm):
         """
         self._checked_hyperparameters()  # a value set since the last learn that load() would refuse: no file
         keep = self._log is not None and self._last_obs is not None and not self._log.n_pending
-        self._running_episodes = self._log.running() if keep else None
+        self._running_episodes = cast(EpisodeLog, self._log).running() if keep else None  # keep: there is a log
         self._env_identity = env_identity(self.env) or getattr(self, "_env_identity", None)
         self._saved_by = type(self).__name__  # SB3 builds `cls` in load, so the class is checked from this mark
         try:

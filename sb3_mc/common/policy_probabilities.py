@@ -162,8 +162,10 @@ class ActionProbabilities:
         states = np.asarray(states, dtype=np.int64).reshape(-1)
         if self.uniform:
             return np.full((states.size, self.n_actions), 1.0 / self.n_actions)
+        assert self._table is not None  # not uniform: a table, a snapshot or the rows computed so far
         missing = self.unknown(states)
         if missing.size:
+            assert self._compute is not None and self._known is not None  # rows go missing only when computed
             computed = check_probability_rows(self._compute(missing), missing, self.n_actions, self.indexer, self.what)
             self._table[missing] = computed
             self._known[missing] = True
@@ -175,6 +177,7 @@ class ActionProbabilities:
             return np.minimum((uniforms * self.n_actions).astype(np.int64), self.n_actions - 1)
         if self._known is None:
             if self._cumulative is None:
+                assert self._table is not None  # not uniform and every row known: a table or a snapshot
                 self._cumulative = cumulative_by_action(self._table)
             return sample_actions(self._cumulative, states, uniforms)
         return sample_actions(cumulative_by_action(self.rows(states)), np.arange(np.size(states)), uniforms)
@@ -369,7 +372,7 @@ def action_probabilities(
     refuses callables (a target policy's callable returns actions, whose probabilities are unknown).
     """
     n_states = indexer.n_states
-    common = {
+    common: dict[str, Any] = {
         "n_states": n_states,
         "n_actions": n_actions,
         "what": what,

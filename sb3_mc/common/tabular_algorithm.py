@@ -11,7 +11,7 @@ cutting of long episodes (`episode_cuts`) and the logs (`train_logs`); the check
 from __future__ import annotations
 
 import inspect
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -208,6 +208,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
             self._checked_hyperparameters()
         self.indexer = StateIndexer(self.observation_space)
         self.n_states = self.indexer.n_states
+        assert isinstance(self.action_space, spaces.Discrete)  # SB3 took only a Discrete one (supported_action_spaces)
         self.n_actions = int(self.action_space.n)
         self._action_start = int(self.action_space.start)
         self._log = None
@@ -235,14 +236,17 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
 
     def _set_clock(self) -> None:
         """Weigh with the recency and horizon set now (a value set since the last learn weighs from now on)."""
+        assert self._clock is not None  # made by _setup_common
         self._clock.configure(self.recency_in_use, self.recency_horizon_in_use)
 
     def _clock_time(self) -> float:
         """The recency clock's time now (see `sb3_mc.common.averaging`)."""
+        assert self._clock is not None  # made by _setup_common
         return self._clock.time(self._episodes_seen)
 
     def _recency_weight(self, weight_tables: list[np.ndarray]) -> float:
         """The weight of the returns of the batch being learnt (it may rescale `weight_tables`, see `RecencyClock`)."""
+        assert self._clock is not None  # made by _setup_common
         return self._clock.weight(self._episodes_seen, weight_tables)
 
     def set_random_seed(self, seed: int | None = None) -> None:
@@ -254,7 +258,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         super().set_random_seed(seed)
         seed = seed if seed is not None else global_seed()
         self._rng = np.random.default_rng(algorithm_stream(seed))
-        policy = getattr(self, "policy", None)
+        policy: Any = getattr(self, "policy", None)
         if hasattr(policy, "seed"):
             policy.seed(policy_stream(seed))
 
@@ -346,7 +350,8 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
                 self._log = self.log_class(n_envs)
                 self._at_start = np.ones(n_envs, dtype=bool)
             self._log.wait_fraction = wait
-            if getattr(self, "_poisoned", None) is None or self._poisoned.size != n_envs or env_was_reset:
+            poisoned = getattr(self, "_poisoned", None)  # absent from a loaded model
+            if poisoned is None or poisoned.size != n_envs or env_was_reset:
                 self._poisoned = np.zeros(n_envs, dtype=bool)
             self._episode_cut = episode_cut(self.max_episode_steps, self.env, self.n_states)
             self._check_starts()
@@ -371,6 +376,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         Ctrl-C is raised at the end of the step, after the callback, when the log and the tables agree.
         """
         env, log, indexer = self.env, self._log, self.indexer
+        assert env is not None and log is not None and self._at_start is not None  # learn() made them
         n_envs = env.num_envs
         limit = self._episode_cut
         next_log = (self._episode_num // log_interval + 1) * log_interval if log_interval else None
@@ -379,8 +385,9 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         callback.on_rollout_start()  # a rollout: the steps between two updates of the tables
         while self.num_timesteps < total_timesteps:
             states = indexer.index_batch(self._last_obs)
-            if self._start_watch is not None and self._last_episode_starts.any():
-                self._watch_starts(states[self._last_episode_starts])
+            episode_starts = cast(np.ndarray, self._last_episode_starts)  # set by _setup_learn, then each step
+            if self._start_watch is not None and episode_starts.any():
+                self._watch_starts(states[episode_starts])
             actions = self._select_actions(states, self._at_start)
             env_actions = actions + self._action_start if self._action_start else actions
             recorded = False
@@ -403,7 +410,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
                             self._update(callback)  # the cut episodes at once, and any others pending
                         starts = starts | cut
                     self._at_start = starts
-                    self._last_obs = new_obs
+                    self._last_obs = new_obs  # type: ignore[assignment]  # SB3 types _last_obs narrower than VecEnvObs
                     recorded = True
             except KeyboardInterrupt:
                 if not recorded:  # a second Ctrl-C in env.step: the env may have stepped unseen, so start afresh
@@ -417,11 +424,13 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
             if next_log is not None and self._episode_num >= next_log:
                 if logs_are_seen:
                     self.dump_logs()
+                assert log_interval is not None  # next_log is None without one
                 next_log = (self._episode_num // log_interval + 1) * log_interval
             interrupts.check()
         callback.on_rollout_end()  # the last update is `learn`'s flush of what is pending
 
     def _watch_starts(self, states: np.ndarray) -> None:
+        assert self._start_watch is not None  # called only while there is one
         self._start_watch.add(states)
         if self._start_watch.done:
             self._start_watch = None
@@ -431,6 +440,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         """Record the finished episodes' statistics and hand them to the log, pending until `_learning_due`."""
         truncated = np.zeros(finished.size, dtype=bool)
         key = self._truncation_key
+        assert self.ep_info_buffer is not None and self.ep_success_buffer is not None  # made by _setup_learn
         for j, i in enumerate(finished.tolist()):
             info = infos[i]
             if info.get(key, False):
@@ -444,6 +454,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         self._episode_num += finished.size
         self._episodes_seen += finished.size
         finished, truncated = self._drop_poisoned(finished, truncated)
+        assert self._log is not None  # learn() made it
         self._log.end(finished, truncated)
 
     def _learning_due(self, log: EpisodeLog) -> bool:
