@@ -4,7 +4,7 @@ episodes that are not learnt from (`learn_from_truncated=False`) are counted, wi
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -21,7 +21,6 @@ class LongEpisodeCuts(BaseAlgorithm):
     so that no step pays for the check."""
 
     n_states: int
-    visited: np.ndarray
     _log: Any
     _episodes_seen: int
     _long_episode_warned: bool
@@ -29,6 +28,11 @@ class LongEpisodeCuts(BaseAlgorithm):
     _truncated_dropped: int
 
     _drop_poisoned: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]  # of NonfiniteRewards
+
+    if TYPE_CHECKING:  # declared only: the algorithm's own property is the one used
+
+        @property
+        def visited(self) -> np.ndarray: ...
 
     def _cut_long_episodes(self, limit: int, new_obs: Any) -> tuple[np.ndarray, Any]:
         """End running episodes of `limit` steps as truncated there (for `_run` to learn from at once), and start

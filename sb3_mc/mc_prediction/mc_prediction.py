@@ -7,9 +7,10 @@ importance sampling corrects its returns towards the evaluated (target) policy.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
@@ -98,6 +99,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"ValueTablePolicy": ValueTablePolicy}
     policy: ValueTablePolicy
+    policy_class: type[ValueTablePolicy]
+    _draws: np.ndarray | None  # a block of uniform numbers, one row a step (None: draw one)
 
     def __init__(
         self,
@@ -203,6 +206,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
         table = np.asarray(target)
         if table.ndim == 2:
             return None  # action probabilities: checked by `action_probabilities`
+        assert isinstance(self.action_space, spaces.Discrete)  # SB3 took only a Discrete one
         n, start = int(self.action_space.n), int(self.action_space.start)
         return check_action_array(table, self.n_states, n, start, "the policy array")
 
@@ -258,7 +262,8 @@ class MonteCarloPrediction(TabularMonteCarlo):
         world's slips, a deck's cards) step for step, which biases every estimate.
         """
         super().set_random_seed(seed)
-        self._action_rng = np.random.default_rng(self._rng.bit_generator.seed_seq.spawn(1)[0])  # draws none of _rng
+        seed_seq = cast(np.random.SeedSequence, self._rng.bit_generator.seed_seq)  # default_rng made one
+        self._action_rng = np.random.default_rng(seed_seq.spawn(1)[0])  # draws none of _rng
         self._draws, self._draw_row = None, _DRAW_BLOCK
 
     def _excluded_save_params(self) -> list[str]:
@@ -319,11 +324,13 @@ class MonteCarloPrediction(TabularMonteCarlo):
             actions, _ = target.predict(obs, deterministic=self.deterministic)
             return self._checked_actions(np.asarray(actions).reshape(-1), states, "the policy's predict()")
         observation = self.indexer.observation
-        answers = [target(observation(s)) for s in states.tolist()]
+        policy = cast(Callable[[Any], Any], target)  # arrays were answered above: a callable is left
+        answers = [policy(observation(s)) for s in states.tolist()]
         return self._checked_actions(answers, states, "the policy")
 
     def _checked_actions(self, actions: Any, states: np.ndarray, source: str) -> np.ndarray:
         """The actions a policy gave, as int64, if each is an action of the action space; ValueError otherwise."""
+        assert isinstance(self.action_space, spaces.Discrete)  # SB3 took only a Discrete one
         n, start = int(self.action_space.n), int(self.action_space.start)
         array = np.asarray(actions)  # a None among them makes an object array, refused below
         if array.dtype.kind in "iu" and array.shape == states.shape and np.all((array >= start) & (array < start + n)):
@@ -348,7 +355,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
         states, vectorized = self.indexer.index(observation)
         obs = observation if vectorized else [observation]
         if hasattr(self.target_policy, "predict") and self._table is None:
-            actions, _ = self.target_policy.predict(observation, deterministic=self.deterministic)
+            actions, _ = cast(Any, self.target_policy).predict(observation, deterministic=self.deterministic)
             return np.asarray(actions), state
         if deterministic and self._table is None and self._target_probs is not None:
             actions = self._target_probs.most_likely(states) + self._action_start
@@ -381,6 +388,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
 
     def _select_actions(self, states: np.ndarray, at_start: np.ndarray) -> np.ndarray:
         if self.off_policy:
+            assert self._ratios is not None and self._behaviour is not None  # _on_learn_start made sure
             self._ratios.ensure(states)
             return self._behaviour.sample(states, self._uniforms(states.size))
         return self._actions_for(self._last_obs, states) - self._action_start
@@ -396,6 +404,7 @@ class MonteCarloPrediction(TabularMonteCarlo):
 
     def _train_off_policy(self, batch: EpisodeBatch) -> None:
         """Importance-sampled returns of the whole batch at once, averaged into V by the chosen estimator."""
+        assert self._ratios is not None  # _on_learn_start made sure
         ratios = self._ratios.of(batch.states, batch.actions, batch.valid)
         weights, weighted_returns = importance_samples(batch.rewards, ratios, self.gamma, self.importance_sampling)
         mask = first_visit_mask(batch.states, batch.valid) if self.first_visit else batch.valid

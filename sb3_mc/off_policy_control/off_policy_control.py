@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from stable_baselines3.common.policies import BasePolicy
@@ -68,6 +68,7 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularPolicy}
     log_class = BehaviourLog  # the steps carry the probability each action was taken with
     policy: TabularPolicy
+    exploration_rate: float | None  # epsilon-greedy's epsilon now; None for the other behaviours
 
     def __init__(
         self,
@@ -199,20 +200,19 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         uniform, random = self._random_block(states.size)
         if isinstance(self._cdf, np.ndarray):
             actions = sample_actions(self._cdf, states, uniform)
-            probabilities = self.behaviour[states, actions]
+            probabilities = cast(np.ndarray, self.behaviour)[states, actions]  # an array: it has a _cdf
         elif self.behaviour == "uniform":
             actions, probabilities = random, np.full(states.size, 1.0 / self.n_actions)
         else:
             if callable(self.epsilon):
                 self.exploration_rate = self._epsilon_at(self._current_progress_remaining)
                 self.policy.epsilon = self.exploration_rate
-            actions, probabilities = epsilon_greedy(
-                self._greedy[states], random, uniform, self.exploration_rate, self.n_actions
-            )
+            epsilon = cast(float, self.exploration_rate)  # epsilon-greedy: a number (see _check_hyperparameters)
+            actions, probabilities = epsilon_greedy(self._greedy[states], random, uniform, epsilon, self.n_actions)
         if self.exploring_starts and at_start.any():
             actions = np.where(at_start, random, actions)
             probabilities = np.where(at_start, 1.0 / self.n_actions, probabilities)
-        self._log.stage(probabilities)  # the log is a BehaviourLog (log_class) whenever learn acts
+        cast(BehaviourLog, self._log).stage(probabilities)  # the log is a BehaviourLog (log_class) whenever learn acts
         return actions
 
     # ----------------------------------------------------------------------------------- learning
