@@ -143,6 +143,7 @@ def _draw_grid(
         differ += int(wrong)
         if not detailed:
             if has_arrow:
+                assert policy is not None  # has_arrow says so
                 dr, dc = MOVES[int(policy[s])]
                 arrows.append((c - 0.3 * dc, r - 0.3 * dr, 0.6 * dc, 0.6 * dr, _DIFF_COLOR if wrong else ink))
             continue
@@ -150,6 +151,7 @@ def _draw_grid(
             c, r - (0.22 if has_arrow else 0.0), f"{values[s]:.3f}", ha="center", va="center", fontsize=font, color=ink
         )
         if has_arrow:
+            assert policy is not None  # has_arrow says so
             dr, dc = MOVES[int(policy[s])]
             half = 0.2
             ax.annotate(

@@ -7,14 +7,19 @@ Every failure of an env's constructor is a one-line `CliError` naming the env an
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import gymnasium as gym
 
 from sb3_mc.cli.shared import CliError, check_python_env_count, error_text, kwargs_text
 from sb3_mc.common.exploring_starts import is_grid_world_id
 
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
+
 __all__ = ["built", "make_eval_env", "make_python_vec_env", "make_train_env"]
+
+T = TypeVar("T")
 
 
 def make_train_env(
@@ -24,7 +29,7 @@ def make_train_env(
     seed: int | None,
     exploring: bool,
     option: str = "--n-envs",
-) -> Any:
+) -> VecEnv:
     """The VecEnv a Monte Carlo model trains on: the native GridWorldVecEnv for grid worlds and BlackjackVecEnv for
     Blackjack-v1 (with its kwargs `sab`, `natural` or none), else a DummyVecEnv of the env made from its id.
 
@@ -77,7 +82,7 @@ def make_python_vec_env(
     n_envs: int,
     seed: int | None,
     option: str = "--n-envs",
-) -> Any:
+) -> VecEnv:
     """A DummyVecEnv of `n_envs` envs `make()`, refused (CliError) when they are too many or would not fit in memory.
 
     :param make: builds one env
@@ -103,12 +108,12 @@ def make_eval_env(env_id: str, env_kwargs: dict[str, Any], origin: str = "--env-
 
 
 def built(
-    build: Callable[[], Any],
+    build: Callable[[], T],
     env_id: str,
     env_kwargs: dict[str, Any],
     n_envs: int | None = None,
     origin: str = "--env-kwargs",
-) -> Any:
+) -> T:
     """`build()`, with any exception it raises as a one-line CliError naming the env, its kwargs and `origin`."""
     what = f"{n_envs:,} copies of {env_id}" if n_envs and n_envs > 1 else env_id
     given = f" with {origin} {kwargs_text(env_kwargs)}" if env_kwargs else ""

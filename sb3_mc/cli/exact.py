@@ -119,6 +119,7 @@ class ExactEvaluator:
             from sb3_mc import blackjack_model as bm
 
             return bm.policy_start_value(policy, self.blackjack_rules, self.gamma)
+        assert self.start is not None, "an env without a model has no exact value"
         support = self.start > 0
         return float(np.dot(self.start[support], self.values(policy)[support]))
 

@@ -7,10 +7,11 @@ import contextlib
 import io
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from sb3_mc.cli.env_factory import make_eval_env, make_train_env
 from sb3_mc.cli.exact import ExactEvaluator, optimum
@@ -34,7 +35,7 @@ __all__ = ["LOG_FILES", "cmd_train", "make_model", "prediction_target"]
 LOG_FILES = ("progress.csv", "learning_curves.png")
 
 
-def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[str]):
+def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[str]) -> np.ndarray:
     """The policy that `--algo mc-prediction` evaluates: optimal (by DP), random, or a saved control model.
 
     "random" is the equiprobable policy as a table of action probabilities, so that the model keeps it when saved
@@ -42,7 +43,7 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
     from sb3_mc.common.tabular_spaces import StateIndexer
 
     if spec == "random":
-        n_actions = int(env.action_space.n)
+        n_actions = int(cast(spaces.Discrete, env.action_space).n)
         return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)
     if spec == "optimal":
         try:
@@ -52,7 +53,7 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
             best = exact.solution.policy
         except (ValueError, RuntimeError) as error:
             raise CliError(f"--policy optimal needs a model of the env: {error}") from None
-        return best + int(env.action_space.start)  # the evaluated policy holds the env's actions
+        return best + int(cast(spaces.Discrete, env.action_space).start)  # the evaluated policy holds the env's actions
     candidates = [spec] if spec.endswith(".zip") else [spec, f"{spec}.zip"]
     if not any(Path(candidate).exists() for candidate in candidates):
         raise CliError(

@@ -24,4 +24,6 @@ def register() -> None:
         raise ImportError(f"RL Zoo (rl_zoo3) is needed: {INSTALL} ({error})") from error
     utils.ALGOS[ALGO] = MonteCarloControl
     hyperparams_opt.HYPERPARAMS_SAMPLER[ALGO] = sample_mc_params
-    hyperparams_opt.HYPERPARAMS_CONVERTER[ALGO] = convert_mc_params
+    # RL Zoo leaves this dict unannotated, so mypy takes its converters' parameter name `sampled_params` as part of
+    # the type; RL Zoo calls them positionally
+    hyperparams_opt.HYPERPARAMS_CONVERTER[ALGO] = convert_mc_params  # type: ignore[assignment]

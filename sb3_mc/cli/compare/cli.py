@@ -162,7 +162,7 @@ def _check_algos(algos: list[str]) -> list[str]:
     return chosen
 
 
-def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episodes: int):
+def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episodes: int) -> Evaluator:
     """The parent's evaluator: checks that the env is tabular and gives the optimum for the summary."""
     try:
         with warnings.catch_warnings():
@@ -400,8 +400,8 @@ class _NoProgress:
         pass
 
 
-def _progress(total: int, disable: bool):
-    """A tqdm bar over the runs (or a stand-in without tqdm / with --no-progress)."""
+def _progress(total: int, disable: bool) -> Any:
+    """A tqdm bar over the runs (or a `_NoProgress` stand-in without tqdm / with --no-progress); tqdm is untyped."""
     if disable:
         return _NoProgress()
     try:

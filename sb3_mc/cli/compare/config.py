@@ -115,7 +115,7 @@ def _policy_kwargs(kwargs: Any) -> Any:
         return kwargs
     import torch.nn as nn
 
-    name = kwargs["activation_fn"]
+    name: str = kwargs["activation_fn"]
     cls_name = _ACTIVATIONS.get(name.lower(), name)
     if not hasattr(nn, cls_name):
         choices = ", ".join(_ACTIVATIONS)

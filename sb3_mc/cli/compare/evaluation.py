@@ -4,11 +4,15 @@ returns in a seeded eval env, recorded as rows while a model learns."""
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
 __all__ = ["COLUMNS", "CheckpointRecorder", "Evaluator", "TablePredictor"]
 
@@ -57,16 +61,18 @@ class Evaluator:
         self.env_id, self.env_kwargs, self.gamma = env_id, dict(env_kwargs), float(gamma)
         self.eval_episodes, self.eval_seed = int(eval_episodes), int(eval_seed)
         probe = gym.make(env_id, **self.env_kwargs)
-        check_tabular_spaces(probe.observation_space, probe.action_space)
+        action_space = probe.action_space
+        check_tabular_spaces(probe.observation_space, action_space)
+        assert isinstance(action_space, spaces.Discrete)  # check_tabular_spaces has refused any other
         self.indexer = StateIndexer(probe.observation_space)
         self.n_states = self.indexer.n_states
-        self.action_start = int(probe.action_space.start)
+        self.action_start = int(action_space.start)
         self.encoder = OneHotEncoder(probe.observation_space)
         self._one_hot_states: np.ndarray | None = None
         self.exact = ExactEvaluator(probe, self.gamma)
         self.exact.solution  # noqa: B018  (solved now: an env DP cannot solve is refused before any run starts)
         probe.close()
-        self._eval_env = None
+        self._eval_env: DummyVecEnv | None = None
 
     @property
     def has_model(self) -> bool:
@@ -110,7 +116,7 @@ class Evaluator:
         """(policy_value, optimal_value, optimal_action_fraction); NaNs without a model."""
         return self.exact.metrics(table)
 
-    def _make_eval_env(self):
+    def _make_eval_env(self) -> DummyVecEnv:
         from stable_baselines3.common.monitor import Monitor
         from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -130,8 +136,12 @@ class Evaluator:
             self._eval_env = self._make_eval_env()
         self._eval_env.seed(self.eval_seed)
         predictor = TablePredictor(self.indexer, table, self.action_start)
-        mean, std = evaluate_policy(
-            predictor, self._eval_env, n_eval_episodes=self.eval_episodes, deterministic=True, warn=False
+        # without return_episode_rewards, evaluate_policy returns two floats (its annotation also allows lists)
+        mean, std = cast(
+            "tuple[float, float]",
+            evaluate_policy(
+                predictor, self._eval_env, n_eval_episodes=self.eval_episodes, deterministic=True, warn=False
+            ),
         )
         return float(mean), float(std)
 

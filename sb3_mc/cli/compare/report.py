@@ -8,7 +8,7 @@ import math
 import os
 import statistics
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,7 +172,13 @@ def _check_record(record: Any) -> None:
     """The keys and types `settings_record` writes (ValueError naming the first that is wrong)."""
     if not isinstance(record, dict) or record.get("format") != SETTINGS_FORMAT:
         raise ValueError(f"it is not a settings file of sb3-mc compare (format {SETTINGS_FORMAT})")
-    kinds = {"env_id": str, "env_kwargs": dict, "timesteps": int, "eval_every": int, "eval_episodes": int}
+    kinds: dict[str, type | tuple[type, ...]] = {
+        "env_id": str,
+        "env_kwargs": dict,
+        "timesteps": int,
+        "eval_every": int,
+        "eval_episodes": int,
+    }
     kinds |= {"gamma": (int, float), "config": dict, "algos": list, "seeds": list}
     for key, kind in kinds.items():
         if not isinstance(record.get(key), kind) or isinstance(record.get(key), bool):
@@ -267,7 +273,9 @@ def algo_stats(rows: Sequence[dict[str, Any]], algo: str) -> AlgoStats:
 
 
 # ------------------------------------------------------------------------------------------ curves
-def _curve_arrays(runs: dict[int, list[dict[str, Any]]], metric) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _curve_arrays(
+    runs: dict[int, list[dict[str, Any]]], metric: Callable[[dict[str, Any]], float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean timesteps, mean wall time, metric matrix seeds x checkpoints), aligned by checkpoint index."""
     length = min(len(run) for run in runs.values())
     ordered = [runs[seed][:length] for seed in sorted(runs)]

@@ -39,7 +39,7 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 
@@ -55,6 +55,10 @@ from sb3_mc.cli.compare.config import (
     merge_config,
 )
 from sb3_mc.cli.compare.evaluation import COLUMNS, CheckpointRecorder, Evaluator, TablePredictor
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.vec_env import VecEnv
 
 __all__ = [
     "ALGOS",
@@ -116,7 +120,7 @@ class RunResult:
 
 
 # ------------------------------------------------------------------------------------------- envs
-def make_training_env(spec: RunSpec, option: str | None = None) -> Any:
+def make_training_env(spec: RunSpec, option: str | None = None) -> VecEnv:
     """The VecEnv a run trains on.
 
     mc and mc-off-policy: `sb3_mc.cli.env_factory.make_train_env`, the envs of `sb3-mc train` (exploring starts
@@ -138,18 +142,18 @@ def make_training_env(spec: RunSpec, option: str | None = None) -> Any:
     def make_deep() -> gym.Env:
         env: gym.Env = OneHotObservation(gym.make(env_id, **env_kwargs))
         if scale != 1.0:
-            env = gym.wrappers.TransformReward(env, lambda r: scale * r)
+            env = gym.wrappers.TransformReward(env, lambda r: scale * cast(float, r))  # a reward is a number
         return env
 
     return make_python_vec_env(make_deep, env_id, env_kwargs, spec.n_envs, spec.seed, option)
 
 
-def make_model(spec: RunSpec, env):
+def make_model(spec: RunSpec, env: VecEnv) -> BaseAlgorithm:
     """The SB3 model of a run: MonteCarloControl, or PPO / DQN with MlpPolicy, seeded with the run's seed."""
     kwargs = {key: _resolve(value) for key, value in spec.hyperparams.items()}
     if "policy_kwargs" in kwargs:
         kwargs["policy_kwargs"] = _policy_kwargs(kwargs["policy_kwargs"])
-    common = {"gamma": spec.gamma, "seed": spec.seed, "verbose": 0, "device": "cpu"}
+    common: dict[str, Any] = {"gamma": spec.gamma, "seed": spec.seed, "verbose": 0, "device": "cpu"}
     if spec.algo == "mc":
         from sb3_mc import MonteCarloControl
 
