@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 import warnings
 from types import FrameType
 
-import stable_baselines3
 
-_LIBRARIES = tuple(
-    os.path.dirname(os.path.abspath(module_file)) + os.sep for module_file in (stable_baselines3.__file__,)
-) + (os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep,)
+def _folder(origin: str | None) -> str:
+    return os.path.dirname(os.path.abspath(origin or "")) + os.sep
+
+
+# SB3's folder is found without importing SB3 (and torch), which the command line may not need.
+_SB3 = importlib.util.find_spec("stable_baselines3")
+_LIBRARIES = (_folder(_SB3.origin if _SB3 else None), _folder(os.path.dirname(os.path.abspath(__file__))))
 
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:

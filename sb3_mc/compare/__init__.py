@@ -3,17 +3,8 @@
 `from sb3_mc.compare import run_one, RunSpec, OneHotObservation, ...` and `python -m sb3_mc.compare` keep working.
 """
 
-from sb3_mc.cli.compare import (
-    ALGOS,
-    COLUMNS,
-    DEFAULT_CONFIG,
-    OneHotEncoder,
-    OneHotObservation,
-    RunResult,
-    RunSpec,
-    one_hot_space,
-    run_one,
-)
+from sb3_mc.cli.compare.one_hot import OneHotEncoder, OneHotObservation, one_hot_space
+from sb3_mc.cli.compare.runs import ALGOS, COLUMNS, DEFAULT_CONFIG, RunResult, RunSpec, run_one
 
 __all__ = [
     "ALGOS",

@@ -7,20 +7,8 @@
 - `out_folder`: what an earlier comparison left in --out (for --resume) and the files written as runs finish;
 - `backends`: running the runs in this process, a local process pool or Ray;
 - `report`: runs.csv, curves.png and summary.md;
-- `cli`: the `compare` subcommand (`add_parser`, `run_compare_command`); `python -m sb3_mc.compare` too.
+- `cli`: the `compare` subcommand's options (`add_parser`); `command`: the comparison they ask for.
+
+The public names are re-exported by `sb3_mc.compare`; this package's `__init__` imports nothing, so that
+the command line's parser can load `cli` without torch.
 """
-
-from sb3_mc.cli.compare.one_hot import OneHotEncoder, OneHotObservation, one_hot_space
-from sb3_mc.cli.compare.runs import ALGOS, COLUMNS, DEFAULT_CONFIG, RunResult, RunSpec, run_one
-
-__all__ = [
-    "ALGOS",
-    "COLUMNS",
-    "DEFAULT_CONFIG",
-    "OneHotEncoder",
-    "OneHotObservation",
-    "RunResult",
-    "RunSpec",
-    "one_hot_space",
-    "run_one",
-]
