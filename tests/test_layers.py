@@ -154,17 +154,18 @@ def test_import_envs_loads_neither_torch_nor_sb3() -> None:
 
 
 def test_the_command_line_answers_help_and_bad_input_without_loading_torch() -> None:
-    """`sb3-mc --help` and an unknown env id are answered before the algorithms (torch, SB3) load."""
+    """`sb3-mc --help`, an unknown env id and a missing model are answered before the algorithms (torch) load."""
     code = (
         "import contextlib, io, json, sys; from sb3_mc.cli import main; out = io.StringIO(); codes = []\n"
-        "for argv in (['--help'], ['compare', '--help'], ['train', '--env', 'Nope-v0']):\n"
+        "for argv in (['--help'], ['compare', '--help'], ['train', '--env', 'Nope-v0'], ['show', 'no/such.zip'], "
+        "['evaluate', 'no/such']):\n"
         "    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):\n"
         "        try:\n"
         "            codes.append(main(argv))\n"
         "        except SystemExit as stop:\n"
         "            codes.append(stop.code)\n"
         "print(json.dumps([codes, sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules), "
-        "'unknown env id' in out.getvalue()]))"
+        "'unknown env id' in out.getvalue() and out.getvalue().count('no such file') == 2]))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
-    assert json.loads(out.stdout) == [[0, 0, 2], [], True]
+    assert json.loads(out.stdout) == [[0, 0, 2, 2, 2], [], True]

@@ -28,10 +28,10 @@ def _plays_at_random(model: Any) -> bool:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Play the model at `args.path` for `args.episodes` episodes and print the mean return and its notes."""
+    model, env_id, env_kwargs = load_model(args.path, args.gym_packages)
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    model, env_id, env_kwargs = load_model(args.path, args.gym_packages)
     env = Monitor(make_eval_env(env_id, env_kwargs, origin=RECORDED_KWARGS))
     env.reset(seed=args.seed)
     if hasattr(model, "target_policy") and model.target_policy is None and getattr(model, "_table", None) is None:

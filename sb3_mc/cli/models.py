@@ -20,10 +20,10 @@ def load_model(path: str, gym_packages: list[str] | None = None) -> tuple[Any, s
     `gym_packages` are imported first, then the ones `train` recorded on the model, so that its env id is known.
     Anything that is not such a model (a folder, a damaged file, another algorithm's) is a one-line CliError.
     """
+    import_packages(gym_packages)
+    file = model_file(path)  # a missing file is refused before the algorithms (torch) load
     from sb3_mc import MonteCarloControl, MonteCarloPrediction, OffPolicyMonteCarloControl
 
-    import_packages(gym_packages)
-    file = model_file(path)
     errors: list[Exception] = []
     for cls in (MonteCarloControl, OffPolicyMonteCarloControl, MonteCarloPrediction):
         try:
