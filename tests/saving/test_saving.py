@@ -307,7 +307,7 @@ def test_a_save_that_cannot_be_written_names_the_file_asked_for_and_load_checks_
 
 
 # ------------------------------------------------------------------------- models saved by version 0.1.0
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parent.parent / "data"
 
 
 def test_models_saved_by_version_0_1_0_load_with_their_tables_and_go_on_learning():
