@@ -8,7 +8,11 @@ one worker and builds the fixture once; the other tests of the file are still sp
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+
+import envs
+from sb3_mc.dp import value_iteration
 
 
 def _module_fixtures(item: pytest.Item) -> list[str]:
@@ -28,3 +32,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _module_fixtures(item):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
+@pytest.fixture(scope="module")
+def optimal_policy() -> np.ndarray:
+    """The 4x3 world's optimal policy at gamma 1 (value iteration), the target of the prediction tests."""
+    return np.asarray(value_iteration(envs.GridWorldEnv(), gamma=1.0).policy)

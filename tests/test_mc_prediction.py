@@ -17,12 +17,13 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from prediction_helpers import assert_same_estimates
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction
-from sb3_mc.dp import policy_evaluation, value_iteration
+from sb3_mc.dp import policy_evaluation
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 START = 8
@@ -33,22 +34,12 @@ STICK, HIT = 0, 1
 BLACKJACK_SHAPE = (32, 11, 2)  # Tuple(Discrete(32), Discrete(11), Discrete(2)), indexed row-major
 
 
-@pytest.fixture(scope="module")
-def optimal_policy() -> np.ndarray:
-    return np.asarray(value_iteration(envs.GridWorldEnv(), gamma=1.0).policy)
-
-
 def dp_values(policy: np.ndarray, gamma: float = 1.0) -> np.ndarray:
     return policy_evaluation(envs.GridWorldEnv(), policy, gamma=gamma)
 
 
 def max_error(model: MonteCarloPrediction, expected: np.ndarray) -> float:
     return float(np.max(np.abs(model.values[FREE_STATES] - expected[FREE_STATES])))
-
-
-def assert_same_estimates(a: MonteCarloPrediction, b: MonteCarloPrediction) -> None:
-    np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
-    np.testing.assert_array_equal(a.values, b.values)  # NaNs compare equal here
 
 
 def seeded(model: MonteCarloPrediction, seed: int) -> MonteCarloPrediction:
@@ -420,81 +411,6 @@ def test_learns_with_every_kind_of_env(optimal_policy, make_env):
     # ~400 returns at cell 11: standard error 0.03, so 0.15 is a wide margin.
     assert np.all(model.visit_counts[FREE_STATES] > 200)
     assert max_error(model, dp_values(optimal_policy)) < 0.15
-
-
-# ------------------------------------------------------------------------------------- save / load
-def es_vec_env(seed: int = 0) -> envs.GridWorldVecEnv:
-    return envs.GridWorldVecEnv(8, exploring_starts=True, seed=seed)
-
-
-def test_save_load_round_trip_with_an_array_policy(tmp_path, optimal_policy):
-    model = MonteCarloPrediction(optimal_policy, es_vec_env(), first_visit=False, seed=0)
-    model.learn(5_000)
-    path = tmp_path / "prediction.zip"
-    model.save(path)
-
-    loaded = MonteCarloPrediction.load(path, env=es_vec_env(1))
-    assert isinstance(loaded, MonteCarloPrediction)
-    assert_same_estimates(loaded, model)
-    assert loaded.first_visit is False and loaded.gamma == model.gamma
-    np.testing.assert_array_equal(np.asarray(loaded.target_policy), optimal_policy)
-    assert loaded.predict(START)[0] == optimal_policy[START]
-
-    before = loaded.visit_counts.copy()
-    loaded.learn(2_000)  # the array came back with the model: nothing else is needed
-    assert np.all(loaded.visit_counts >= before) and loaded.visit_counts.sum() > before.sum()
-
-    without_env = MonteCarloPrediction.load(path)
-    assert_same_estimates(without_env, model)
-
-
-def test_save_load_with_a_callable_policy_needs_it_back(tmp_path, optimal_policy):
-    def follow_table(obs):
-        return int(optimal_policy[obs])
-
-    model = MonteCarloPrediction(follow_table, es_vec_env(), seed=0)
-    model.learn(5_000)
-    path = tmp_path / "prediction.zip"
-    model.save(path)
-
-    loaded = MonteCarloPrediction.load(path, env=es_vec_env(1))
-    assert_same_estimates(loaded, model)
-    assert loaded.target_policy is None  # callables are not saved
-    with pytest.raises(ValueError, match="target_policy"):
-        loaded.learn(100)
-
-    resumed = MonteCarloPrediction.load(path, env=es_vec_env(2), target_policy=follow_table)
-    assert_same_estimates(resumed, model)
-    before = resumed.visit_counts.copy()
-    resumed.learn(2_000)
-    assert np.all(resumed.visit_counts >= before)
-    assert resumed.visit_counts.sum() > before.sum()
-
-
-def test_loading_into_an_env_with_other_spaces_raises(tmp_path, optimal_policy):
-    model = MonteCarloPrediction(optimal_policy, es_vec_env(), seed=0)
-    model.learn(500)
-    path = tmp_path / "prediction.zip"
-    model.save(path)
-    with pytest.raises(ValueError):
-        MonteCarloPrediction.load(path, env=gym.make("FrozenLake-v1"))
-    with pytest.raises(ValueError):
-        MonteCarloPrediction.load(path, env=gym.make("GridWorld-v0", rows=4, cols=4))
-
-
-def test_loading_with_an_env_id_keeps_exploring_starts(tmp_path, optimal_policy):
-    # The constructor makes an env id with random starts when exploring_starts=True; load(path, env=<id>)
-    # should give the same env back, or the loaded model silently stops estimating cells 10 and 11.
-    model = MonteCarloPrediction(optimal_policy, "GridWorld4x3-v0", exploring_starts=True, seed=0)
-    model.learn(500)
-    path = tmp_path / "prediction.zip"
-    model.save(path)
-    loaded = MonteCarloPrediction.load(path, env="GridWorld4x3-v0")
-    assert loaded.exploring_starts is True
-    before = loaded.visit_counts[[10, 11]].copy()
-    loaded.learn(3_000, reset_num_timesteps=False)
-    assert np.all(loaded.visit_counts[[10, 11]] > before)  # off the optimal path: reached by random starts only
-    assert loaded.env.get_attr("exploring_starts") == [False]  # which are on only inside learn
 
 
 # -------------------------------------------------------------------------------------------- Blackjack

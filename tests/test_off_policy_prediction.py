@@ -17,6 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from prediction_helpers import soft
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
 import envs
@@ -35,7 +36,7 @@ from sb3_mc.common.importance_sampling import (
 )
 from sb3_mc.common.returns import discounted_returns
 from sb3_mc.common.tabular_spaces import StateIndexer
-from sb3_mc.dp import policy_evaluation, value_iteration
+from sb3_mc.dp import policy_evaluation
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # examples.sutton_barto holds Example 5.5's env
@@ -44,18 +45,6 @@ if str(ROOT) not in sys.path:  # examples.sutton_barto holds Example 5.5's env
 FREE_STATES = [0, 1, 2, 4, 6, 8, 9, 10, 11]
 START = 8
 RANDOM_POLICY_START_VALUE = -1.547  # the 4x3 world's uniform random policy from the start cell, gamma 1
-
-
-@pytest.fixture(scope="module")
-def optimal_policy() -> np.ndarray:
-    return np.asarray(value_iteration(envs.GridWorldEnv(), gamma=1.0).policy)
-
-
-def soft(policy: np.ndarray, best: float, n_actions: int = 4) -> np.ndarray:
-    """Probabilities (n_states, n_actions): `best` on the policy's action, the rest shared by the others."""
-    table = np.full((policy.size, n_actions), (1.0 - best) / (n_actions - 1))
-    table[np.arange(policy.size), policy] = best
-    return table
 
 
 class EpisodeRecorder(VecEnvWrapper):
@@ -477,43 +466,3 @@ def test_sb3_models_as_behaviour(optimal_policy):
     other_ppo = PPO("MlpPolicy", DummyVecEnv([lambda: envs.GridWorldEnv(rows=4, cols=4)]), n_steps=32, batch_size=32)
     with pytest.raises(ValueError, match="observation space Discrete"):
         MonteCarloPrediction(optimal_policy, env, behaviour_policy=other_ppo)
-
-
-# -------------------------------------------------------------------------------------------- save / load
-@pytest.mark.parametrize("estimator", ["weighted", "ordinary"])
-def test_save_load_round_trips_the_tables_and_an_array_behaviour(tmp_path, optimal_policy, estimator):
-    behaviour = soft(optimal_policy, 0.5)
-    env = envs.GridWorldVecEnv(8, seed=0, exploring_starts=True)
-    model = MonteCarloPrediction(
-        optimal_policy, env, behaviour_policy=behaviour, importance_sampling=estimator, first_visit=False, seed=0
-    )
-    model.learn(5_000)
-    model.save(tmp_path / "model")
-    loaded = MonteCarloPrediction.load(tmp_path / "model", env=envs.GridWorldVecEnv(8, seed=1, exploring_starts=True))
-    assert loaded.off_policy and loaded.importance_sampling == estimator and loaded.first_visit is False
-    np.testing.assert_array_equal(loaded.behaviour_policy, behaviour)
-    for table in ("values", "return_weights", "visit_counts", "visited"):
-        np.testing.assert_array_equal(getattr(loaded, table), getattr(model, table))
-    before = loaded.visit_counts.sum()
-    loaded.learn(2_000)  # the behaviour came back with the model
-    assert loaded.visit_counts.sum() > before
-    uniform = MonteCarloPrediction(optimal_policy, env, behaviour_policy="uniform", importance_sampling=estimator)
-    uniform.save(tmp_path / "uniform")
-    assert MonteCarloPrediction.load(tmp_path / "uniform").behaviour_policy == "uniform"
-
-
-def test_a_callable_behaviour_is_not_saved_and_is_given_back_on_loading(tmp_path, optimal_policy):
-    def uniform(obs):
-        return [0.25] * 4
-
-    model = MonteCarloPrediction(optimal_policy, envs.GridWorldVecEnv(4, seed=0), behaviour_policy=uniform, seed=0)
-    model.learn(2_000)
-    model.save(tmp_path / "model")
-    loaded = MonteCarloPrediction.load(tmp_path / "model", env=envs.GridWorldVecEnv(4, seed=0))
-    assert loaded.off_policy and loaded.behaviour_policy is None
-    np.testing.assert_array_equal(loaded.values, model.values)
-    with pytest.raises(ValueError, match=r"no behaviour_policy .*load\(path, env, behaviour_policy=\.\.\.\)"):
-        loaded.learn(100)
-    resumed = MonteCarloPrediction.load(tmp_path / "model", env=envs.GridWorldVecEnv(4), behaviour_policy=uniform)
-    resumed.learn(1_000)
-    assert resumed.visit_counts.sum() > model.visit_counts.sum()
