@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch as th
 from keeping_logger import KeepingLogger
+from off_policy_control_helpers import make_model
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger
@@ -23,19 +24,14 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from envs import GridWorldEnv, GridWorldVecEnv
 from envs.blackjack_vec_env import BlackjackVecEnv
-from sb3_mc import OffPolicyMonteCarloControl, TabularPolicy, dp
+from sb3_mc import TabularPolicy, dp
 from sb3_mc import blackjack_model as bm
-from sb3_mc.common.hyperparameters import HyperparameterError
 from sb3_mc.common.returns import discounted_returns
 from sb3_mc.off_policy_control.behaviour_log import BehaviourBatch, BehaviourLog
 from sb3_mc.off_policy_control.weights import importance_weights, tail_mask
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 FREE_4X3 = [0, 1, 2, 4, 6, 8, 9, 10, 11]
-
-
-def make_model(env, **kwargs) -> OffPolicyMonteCarloControl:
-    return OffPolicyMonteCarloControl("TabularPolicy", env, **kwargs)
 
 
 class CountSteps(BaseCallback):
@@ -293,51 +289,7 @@ def test_blackjack_uniform_behaviour_is_within_0_01_of_the_optimum():
     assert learned > optimum - 0.01
 
 
-# ------------------------------------------------------------------------------------- bad input
-def not_soft() -> np.ndarray:
-    table = np.full((12, 4), 0.25)
-    table[2], table[7] = [0.5, 0.5, 0.0, 0.0], [0.0, 1 / 3, 1 / 3, 1 / 3]
-    return table
-
-
-@pytest.mark.parametrize(
-    "kwargs, message",
-    [
-        ({"behaviour": "greedy"}, "behaviour must be 'epsilon_greedy', 'uniform'"),
-        ({"behaviour": np.full((12, 3), 1 / 3)}, r"shape \(n_states, n_actions\) = \(12, 4\)"),
-        ({"behaviour": np.full(4, 0.25)}, "an \\(n_states, n_actions\\) array"),
-        ({"behaviour": not_soft()}, r"soft .*states 2, 7 give an action probability 0"),
-        ({"behaviour": np.full((12, 4), 0.3)}, "rows must sum to 1.*states 0, 1"),
-        ({"behaviour": np.full((12, 4), np.nan)}, "NaN or infinite"),
-        ({"behaviour": [["a"] * 4] * 12}, "behaviour must be"),
-        ({"epsilon": 0.0}, r"epsilon must be a number in \(0, 1\]"),
-        ({"epsilon": 1.5}, "epsilon"),
-        ({"epsilon": "0.1"}, "epsilon"),
-        ({"epsilon": lambda progress: progress}, "epsilon schedule at progress_remaining=0"),
-        ({"behaviour": "uniform", "epsilon": 0.1}, "epsilon is for behaviour='epsilon_greedy'"),
-        ({"recency": -1}, "recency"),
-        ({"exploring_starts": "yes"}, "exploring_starts"),
-        ({"gamma": 0.0}, "gamma"),
-        ({"first_visit": 1}, "first_visit"),
-    ],
-)
-def test_bad_hyperparameters_are_refused_naming_them(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        make_model(GridWorldVecEnv(2), **kwargs)
-
-
-def test_a_bad_value_set_later_is_refused_before_anything_changes():
-    model = make_model(GridWorldVecEnv(2), seed=0)
-    model.learn(200)
-    before = (model.num_timesteps, model.q_table.copy())
-    model.epsilon = 0.0
-    with pytest.raises(HyperparameterError, match="epsilon"):
-        model.learn(100)
-    model.epsilon = None
-    model.behaviour = np.zeros((12, 4))
-    with pytest.raises(HyperparameterError, match="soft"):
-        model.learn(100)
-    assert model.num_timesteps == before[0] and np.array_equal(model.q_table, before[1])
+# ----------------------------------------------------------------------------- epsilon set later
 
 
 def test_epsilon_set_between_learn_calls_takes_effect():
@@ -442,40 +394,7 @@ def test_first_visit_learns_each_pair_once_per_episode():
     assert first.cumulative_weights[8, UP] == 16.0 and first.q_table[8, UP] == pytest.approx(0.92)
 
 
-# ---------------------------------------------------------------------------------- save / load
-def test_save_load_round_trip_is_exact(tmp_path):
-    table = np.full((12, 4), 0.25)
-    table[8] = [0.1, 0.6, 0.2, 0.1]
-    model = make_model(GridWorldVecEnv(4, exploring_starts=True), behaviour=table, gamma=0.95, recency=2, seed=0)
-    model.learn(10_000)
-    model.save(tmp_path / "off")
-    loaded = OffPolicyMonteCarloControl.load(tmp_path / "off", env=GridWorldVecEnv(4))
-    for name in ("q_table", "cumulative_weights", "visit_counts", "greedy_policy", "behaviour"):
-        assert np.array_equal(getattr(loaded, name), getattr(model, name)), name
-    for name in ("gamma", "recency", "first_visit", "exploring_starts", "num_timesteps", "epsilon"):
-        assert getattr(loaded, name) == getattr(model, name), name
-    states = np.flatnonzero(model.visited)  # a nearly uniform behaviour learns little far from the ends
-    assert states.size >= 4
-    np.testing.assert_array_equal(loaded.predict(states, deterministic=True)[0], model.greedy_policy[states])
-    loaded.learn(1_000, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 11_000 and loaded.visit_counts.sum() > model.visit_counts.sum()
-    with pytest.raises(ValueError, match="epsilon is for"):
-        OffPolicyMonteCarloControl.load(tmp_path / "off", env=GridWorldVecEnv(4), epsilon=0.2)
-
-
-def test_load_without_reset_goes_on_with_the_running_episodes_and_their_probabilities(tmp_path):
-    env = GridWorldVecEnv(4, seed=0, exploring_starts=True)
-    model = make_model(env, epsilon=0.5, seed=0)
-    model.learn(37)
-    running = model._log.running()
-    model.save(tmp_path / "off")
-    loaded = OffPolicyMonteCarloControl.load(tmp_path / "off", env=env, force_reset=False)
-    assert isinstance(loaded._log, BehaviourLog)
-    again = loaded._log.running()
-    for key in ("lengths", "states", "actions", "behaviour"):
-        np.testing.assert_array_equal(again[key], running[key])
-    loaded.learn(400, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 440
+# --------------------------------------------------------- seeding, fixed starts, long episodes
 
 
 def test_same_seed_same_tables_other_seed_different():
@@ -498,25 +417,6 @@ def test_an_env_that_always_starts_in_the_same_state_warns_only_with_exploring_s
         make_model(gym.make("GridWorld4x3-v0"), seed=0).learn(500)  # soft behaviour: fixed starts are fine
     with pytest.warns(UserWarning, match="same state"):
         make_model(gym.make("GridWorld4x3-v0"), exploring_starts=True, seed=0).learn(5_000)
-
-
-def test_load_refuses_other_algorithms_files(tmp_path):
-    from sb3_mc import MonteCarloControl
-
-    MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0).save(tmp_path / "on")
-    with pytest.raises(ValueError, match="holds a MonteCarloControl, not an OffPolicyMonteCarloControl"):
-        OffPolicyMonteCarloControl.load(tmp_path / "on")
-    with open(tmp_path / "on.zip", "rb") as file:
-        with pytest.raises(ValueError, match="holds a MonteCarloControl"):
-            OffPolicyMonteCarloControl.load(file)
-        assert isinstance(MonteCarloControl.load(file), MonteCarloControl)  # the file object was put back
-
-    make_model(GridWorldVecEnv(2), seed=0).save(tmp_path / "off")
-    assert isinstance(OffPolicyMonteCarloControl.load(tmp_path / "off"), OffPolicyMonteCarloControl)
-    with open(tmp_path / "off.zip", "rb") as file:
-        assert isinstance(OffPolicyMonteCarloControl.load(file), OffPolicyMonteCarloControl)
-    with pytest.raises(FileNotFoundError):
-        OffPolicyMonteCarloControl.load(tmp_path / "missing.zip")
 
 
 def test_episodes_of_an_env_without_a_time_limit_are_cut_and_learnt_from():
