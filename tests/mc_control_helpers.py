@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 from world_facts import CORRIDOR
 
+from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -42,3 +44,30 @@ def start_from_up(model: MonteCarloControl) -> MonteCarloControl:
     model.greedy_policy[:] = UP
     model.q_table[:] = -1e-6 * np.arange(model.n_actions)
     return model
+
+
+def off_greedy_share(model: MonteCarloControl, steps: int = 4_000) -> float:
+    watch = ActionsVsGreedy()
+    model.learn(steps, callback=watch, reset_num_timesteps=False)
+    return watch.off_greedy / watch.taken
+
+
+def corridor_vec_env() -> GridWorldVecEnv:
+    return GridWorldVecEnv(1, max_episode_steps=20, **CORRIDOR)
+
+
+class ActionsVsGreedy(BaseCallback):
+    """Counts the actions taken and how many of them were not the greedy one."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.taken = self.off_greedy = 0
+
+    def _on_step(self) -> bool:
+        states = np.asarray(self.locals["states"])
+        actions = np.asarray(self.locals["actions"])
+        starts = np.asarray(self.locals["self"]._at_start)  # exploring starts are random anyway
+        keep = ~starts if starts.shape == actions.shape else np.ones_like(actions, dtype=bool)
+        self.taken += int(keep.sum())
+        self.off_greedy += int((actions[keep] != self.model.greedy_policy[states[keep]]).sum())
+        return True

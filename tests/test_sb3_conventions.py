@@ -11,10 +11,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from keeping_logger import KeepingLogger
+from mc_control_helpers import corridor_vec_env, off_greedy_share
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import set_random_seed
-from world_facts import CORRIDOR
 
 from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, OffPolicyMonteCarloControl
@@ -37,23 +37,6 @@ class SucceedingEnv(gym.Env):
     def step(self, action):
         self.episodes += 1
         return 1, 1.0, True, False, {"is_success": self.episodes % 2 == 0}
-
-
-class ActionsVsGreedy(BaseCallback):
-    """Counts the actions taken and how many of them were not the greedy one."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.taken = self.off_greedy = 0
-
-    def _on_step(self) -> bool:
-        states = np.asarray(self.locals["states"])
-        actions = np.asarray(self.locals["actions"])
-        starts = np.asarray(self.locals["self"]._at_start)  # exploring starts are random anyway
-        keep = ~starts if starts.shape == actions.shape else np.ones_like(actions, dtype=bool)
-        self.taken += int(keep.sum())
-        self.off_greedy += int((actions[keep] != self.model.greedy_policy[states[keep]]).sum())
-        return True
 
 
 class RolloutHooks(BaseCallback):
@@ -116,10 +99,6 @@ def test_success_rate_is_recorded():
 
 
 # --------------------------------------------------------------------- hyperparameters changed later
-def off_greedy_share(model: MonteCarloControl, steps: int = 4_000) -> float:
-    watch = ActionsVsGreedy()
-    model.learn(steps, callback=watch, reset_num_timesteps=False)
-    return watch.off_greedy / watch.taken
 
 
 def test_epsilon_set_between_learn_calls_takes_effect():
@@ -145,46 +124,6 @@ def test_epsilon_set_later_reaches_predict_at_once(algorithm):
     with pytest.raises(HyperparameterError, match=r"epsilon must be a number in \(?\[?0, 1\]"):
         model.predict(states, deterministic=False)
     assert np.array_equal(model.predict(states, deterministic=True)[0], np.full(4_000, greedy))
-
-
-@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl])
-def test_epsilon_in_policy_kwargs_is_refused_naming_the_algorithm_s_own(algorithm):
-    with pytest.raises(HyperparameterError, match=rf"pass {algorithm.__name__}\(\.\.\., epsilon=0.5\) instead"):
-        algorithm("TabularPolicy", GridWorldVecEnv(2), policy_kwargs={"epsilon": 0.5})
-
-
-@pytest.mark.parametrize("how", ["custom_objects", "keyword"])
-def test_epsilon_given_at_load_takes_effect(tmp_path, how):
-    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0), exploring_starts=False, seed=0)
-    model.learn(1_000)
-    model.save(tmp_path / "mc")
-    extra = {"custom_objects": {"epsilon": 0.3}} if how == "custom_objects" else {"epsilon": 0.3}
-    loaded = MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(8, seed=1), **extra)
-    assert loaded.epsilon == 0.3 and loaded.exploration_rate == 0.3 and loaded.policy.epsilon == 0.3
-    assert off_greedy_share(loaded) == pytest.approx(0.3 * 3 / 4, abs=0.03)
-
-
-def test_a_bad_value_set_later_is_refused_before_anything_changes(tmp_path):
-    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
-    model.learn(100)
-    before = (model.num_timesteps, model.q_table.copy())
-    model.epsilon = "0.3"
-    with pytest.raises(HyperparameterError, match="epsilon"):
-        model.learn(100)
-    model.epsilon = 0.0
-    model.gamma = 1.5
-    with pytest.raises(ValueError, match="gamma"):
-        model.learn(100)
-    assert model.num_timesteps == before[0] and np.array_equal(model.q_table, before[1])
-    model.gamma = 1.0
-    model.epsilon = 2
-    with pytest.raises(HyperparameterError, match=r"epsilon must be a number in \[0, 1\]"):
-        model.save(tmp_path / "bad")  # a file load() would refuse is never written
-    assert not list(tmp_path.iterdir())
-    model.epsilon = 0.0
-    model.save(tmp_path / "mc")
-    with pytest.raises(ValueError, match=r"epsilon must be a number in \[0, 1\]"):
-        MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(2), epsilon=2.0)
 
 
 def test_recency_set_later_takes_effect():
@@ -225,27 +164,6 @@ def test_recency_defaults():
 
 
 # -------------------------------------------------------------------------------------------- predict
-@pytest.mark.parametrize(
-    "bad, message",
-    [
-        ("reset", "mixing Gym API"),
-        ({"obs": 1}, "got a dict"),
-        ("x", "no observation"),
-        (None, "no observation"),
-        ([object()], "not made of numbers|does not fit"),
-    ],
-)
-@pytest.mark.parametrize("env_id", ["GridWorld4x3-v0", "Blackjack-v1"])
-def test_predict_refuses_what_is_no_observation(env_id, bad, message):
-    model = MonteCarloControl("TabularPolicy", env_id, seed=0)
-    if bad == "reset":
-        bad = gym.make(env_id).reset(seed=0)  # (obs, info): the Gymnasium API, not the VecEnv one
-    for predict in (model.predict, model.policy.predict):
-        with pytest.raises(ValueError, match=message):
-            predict(bad)
-    prediction = MonteCarloPrediction(np.zeros(model.n_states, dtype=np.int64), env_id, seed=0)
-    with pytest.raises(ValueError, match=message):
-        prediction.predict(bad)
 
 
 def test_a_list_of_tuple_observations_is_a_batch_of_observations():
@@ -269,32 +187,7 @@ def test_predict_hands_the_state_back():
     assert model.predict(8)[1] is None
 
 
-# ----------------------------------------------------------------------------------- save and load
-def corridor_vec_env() -> GridWorldVecEnv:
-    return GridWorldVecEnv(1, max_episode_steps=20, **CORRIDOR)
-
-
-def test_load_without_reset_goes_on_with_the_running_episode(tmp_path):
-    # The corridor's greedy "UP" loops until the 20-step limit: after 7 + 7 steps the episode is still running.
-    def start(model: MonteCarloControl) -> MonteCarloControl:
-        model.greedy_policy[:] = 0
-        return model
-
-    env = corridor_vec_env()
-    model = start(MonteCarloControl("TabularPolicy", env, exploring_starts=False, first_visit=False, seed=0))
-    model.learn(7)
-    model.save(tmp_path / "mc")
-    loaded = MonteCarloControl.load(tmp_path / "mc", env=env, force_reset=False)
-    assert loaded._last_obs is not None
-    loaded.learn(13, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 20
-    # one 20-step episode, not a 13-step piece: 20 visits of (0, UP), every-visit mean -0.25 * 21 / 2
-    assert loaded.visit_counts[0, 0] == 20 and loaded.q_table[0, 0] == pytest.approx(-2.625)
-    reset = MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=True)
-    assert reset._last_obs is None
-    # A fresh native VecEnv is not where the saved episodes were (a DummyVecEnv would refuse to step unreset)
-    with pytest.raises(ValueError, match=r"force_reset=False\) goes on .* this GridWorldVecEnv was never reset"):
-        MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=False)
+# ----------------------------------------------------------------------------------------- set_env
 
 
 def test_set_env_without_reset_keeps_the_running_episodes():

@@ -14,7 +14,8 @@ import pytest
 from gymnasium import spaces
 
 from envs import GridWorldVecEnv
-from sb3_mc import MonteCarloControl, MonteCarloPrediction
+from sb3_mc import MonteCarloControl, MonteCarloPrediction, OffPolicyMonteCarloControl
+from sb3_mc.common.hyperparameters import HyperparameterError
 
 
 def grid(n: int = 2) -> GridWorldVecEnv:
@@ -287,3 +288,55 @@ def test_a_bad_flag_given_to_load_is_a_hyperparameter_error_naming_it(tmp_path, 
     MonteCarloControl("TabularPolicy", grid(), seed=0).save(tmp_path / "mc")
     with pytest.raises(HyperparameterError, match=f"{next(iter(kwargs))} must be True or False"):
         MonteCarloControl.load(tmp_path / "mc", env=grid(), **kwargs)
+
+
+@pytest.mark.parametrize("algorithm", [MonteCarloControl, OffPolicyMonteCarloControl])
+def test_epsilon_in_policy_kwargs_is_refused_naming_the_algorithm_s_own(algorithm):
+    with pytest.raises(HyperparameterError, match=rf"pass {algorithm.__name__}\(\.\.\., epsilon=0.5\) instead"):
+        algorithm("TabularPolicy", GridWorldVecEnv(2), policy_kwargs={"epsilon": 0.5})
+
+
+def test_a_bad_value_set_later_is_refused_before_anything_changes(tmp_path):
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(2), seed=0)
+    model.learn(100)
+    before = (model.num_timesteps, model.q_table.copy())
+    model.epsilon = "0.3"
+    with pytest.raises(HyperparameterError, match="epsilon"):
+        model.learn(100)
+    model.epsilon = 0.0
+    model.gamma = 1.5
+    with pytest.raises(ValueError, match="gamma"):
+        model.learn(100)
+    assert model.num_timesteps == before[0] and np.array_equal(model.q_table, before[1])
+    model.gamma = 1.0
+    model.epsilon = 2
+    with pytest.raises(HyperparameterError, match=r"epsilon must be a number in \[0, 1\]"):
+        model.save(tmp_path / "bad")  # a file load() would refuse is never written
+    assert not list(tmp_path.iterdir())
+    model.epsilon = 0.0
+    model.save(tmp_path / "mc")
+    with pytest.raises(ValueError, match=r"epsilon must be a number in \[0, 1\]"):
+        MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(2), epsilon=2.0)
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ("reset", "mixing Gym API"),
+        ({"obs": 1}, "got a dict"),
+        ("x", "no observation"),
+        (None, "no observation"),
+        ([object()], "not made of numbers|does not fit"),
+    ],
+)
+@pytest.mark.parametrize("env_id", ["GridWorld4x3-v0", "Blackjack-v1"])
+def test_predict_refuses_what_is_no_observation(env_id, bad, message):
+    model = MonteCarloControl("TabularPolicy", env_id, seed=0)
+    if bad == "reset":
+        bad = gym.make(env_id).reset(seed=0)  # (obs, info): the Gymnasium API, not the VecEnv one
+    for predict in (model.predict, model.policy.predict):
+        with pytest.raises(ValueError, match=message):
+            predict(bad)
+    prediction = MonteCarloPrediction(np.zeros(model.n_states, dtype=np.int64), env_id, seed=0)
+    with pytest.raises(ValueError, match=message):
+        prediction.predict(bad)

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from mc_control_helpers import RIGHT, make_model
+from mc_control_helpers import RIGHT, corridor_vec_env, make_model, off_greedy_share
 
 from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl, TabularPolicy
@@ -160,3 +160,37 @@ def test_averages_continue_across_save_load(tmp_path):
     assert np.array_equal(loaded.visit_counts, reference.visit_counts)
     assert np.array_equal(loaded.greedy_policy, reference.greedy_policy)
     assert loaded.visit_counts[8, RIGHT] == 2  # one return from each batch
+
+
+@pytest.mark.parametrize("how", ["custom_objects", "keyword"])
+def test_epsilon_given_at_load_takes_effect(tmp_path, how):
+    model = MonteCarloControl("TabularPolicy", GridWorldVecEnv(8, seed=0), exploring_starts=False, seed=0)
+    model.learn(1_000)
+    model.save(tmp_path / "mc")
+    extra = {"custom_objects": {"epsilon": 0.3}} if how == "custom_objects" else {"epsilon": 0.3}
+    loaded = MonteCarloControl.load(tmp_path / "mc", env=GridWorldVecEnv(8, seed=1), **extra)
+    assert loaded.epsilon == 0.3 and loaded.exploration_rate == 0.3 and loaded.policy.epsilon == 0.3
+    assert off_greedy_share(loaded) == pytest.approx(0.3 * 3 / 4, abs=0.03)
+
+
+def test_load_without_reset_goes_on_with_the_running_episode(tmp_path):
+    # The corridor's greedy "UP" loops until the 20-step limit: after 7 + 7 steps the episode is still running.
+    def start(model: MonteCarloControl) -> MonteCarloControl:
+        model.greedy_policy[:] = 0
+        return model
+
+    env = corridor_vec_env()
+    model = start(MonteCarloControl("TabularPolicy", env, exploring_starts=False, first_visit=False, seed=0))
+    model.learn(7)
+    model.save(tmp_path / "mc")
+    loaded = MonteCarloControl.load(tmp_path / "mc", env=env, force_reset=False)
+    assert loaded._last_obs is not None
+    loaded.learn(13, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 20
+    # one 20-step episode, not a 13-step piece: 20 visits of (0, UP), every-visit mean -0.25 * 21 / 2
+    assert loaded.visit_counts[0, 0] == 20 and loaded.q_table[0, 0] == pytest.approx(-2.625)
+    reset = MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=True)
+    assert reset._last_obs is None
+    # A fresh native VecEnv is not where the saved episodes were (a DummyVecEnv would refuse to step unreset)
+    with pytest.raises(ValueError, match=r"force_reset=False\) goes on .* this GridWorldVecEnv was never reset"):
+        MonteCarloControl.load(tmp_path / "mc", env=corridor_vec_env(), force_reset=False)
