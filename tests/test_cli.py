@@ -1,7 +1,6 @@
 """The sb3-mc command line: train, show, evaluate, gym packages, unvisited states, one-line errors for bad input."""
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -10,6 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from cli_helpers import FOREIGN_ENV, one_error_line, run_cli
 
 import envs
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, plots
@@ -18,22 +18,7 @@ from sb3_mc.cli import describe, main, make_train_env
 from sb3_mc.cli.shared import CliError
 from sb3_mc.dp import policy_evaluation, value_iteration
 
-TESTS = Path(__file__).resolve().parent
-# The tests folder on PYTHONPATH makes `foreign_env_package` (gym-classics2's envs) importable, not imported.
-FOREIGN_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))}
 WALK = ["--epsilon", "0.1", "--no-exploring-starts", "--n-envs", "8", "--seed", "0", "--no-progress"]
-
-
-def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_mc", *args], capture_output=True, text=True, timeout=300, env=env)
-
-
-def one_error_line(result: subprocess.CompletedProcess) -> str:
-    """The only line on stderr of a failed command (no traceback), which exited with code 2."""
-    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, result.stderr
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -196,52 +181,6 @@ def test_env_kwargs_and_other_envs(tmp_path, capsys):
     assert "> > *" in out
 
 
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["train", "--env", "CartPole-v1", "--timesteps", "10"], "unsupported observation space"),
-        (["train", "--env", "NoSuchEnv-v0"], "unknown env id"),
-        (["train", "--env", "GridWorld4x3-v0", "--env-kwargs", "{not json"], "JSON"),
-        (["train", "--env", "GridWorld-v0", "--env-kwargs", '{"rows": 0}'], "rows must be a positive integer"),
-        (["train", "--env", "GridWorld4x3-v0", "--gamma", "2"], "gamma must be a number in"),
-        (["show", "/no/such/model.zip"], "no such file"),
-        (["evaluate", "/no/such/model"], "no such file"),
-        (["train", "--env", "19Walk-v0"], "pass --gym-packages MODULE, or give the id as MODULE:19Walk-v0"),
-        (["train", "--env", "no_such_module:Walk-v0"], "env id 'no_such_module:Walk-v0': cannot import its module"),
-        (["train", "--env", "foreign_env_package:NoWalk-v0"], "importing 'foreign_env_package' does not register"),
-        (["train", "--env", "19Walk-v0", "--gym-packages", "no_such_module"], "cannot import gym package"),
-    ],
-)
-def test_bad_input_gives_one_line_and_exit_code_2(args, message):
-    result = run_cli(*args, env=FOREIGN_ENV)  # foreign_env_package can be imported, but nothing imports it here
-    assert message in one_error_line(result)
-
-
-def test_an_unwritable_save_is_refused_before_training():
-    """A billion steps would take hours: the --save that cannot be written stops the command before the first."""
-    args = ["--timesteps", "1000000000", "--no-progress", "--save", "/proc/sb3-mc/model"]
-    result = run_cli("train", "--env", "GridWorld4x3-v0", *args)
-    assert "--save /proc/sb3-mc/model: cannot write in /proc" in one_error_line(result) and result.stdout == ""
-
-
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may write in read-only folders and files")
-def test_a_read_only_folder_or_file_is_refused(tmp_path):
-    folder = tmp_path / "read_only"
-    folder.mkdir()
-    folder.chmod(0o555)
-    model = tmp_path / "model.zip"
-    model.write_text("kept as it is")
-    model.chmod(0o444)
-    try:
-        train = ["train", "--env", "GridWorld4x3-v0", "--timesteps", "300", "--no-progress"]
-        assert f"cannot write in {folder}" in one_error_line(run_cli(*train, "--save", str(folder / "model")))
-        assert "is read-only" in one_error_line(run_cli(*train, "--save", str(model)))
-        assert sorted(path.name for path in tmp_path.iterdir()) == ["model.zip", "read_only"]
-        assert not any(folder.iterdir()) and model.read_text() == "kept as it is"
-    finally:
-        folder.chmod(0o755)
-
-
 def test_log_dir_and_tensorboard_together_and_a_name_with_a_suffix(tmp_path, capsys):
     log, board, save = tmp_path / "log", tmp_path / "board", tmp_path / "model.v2"
     args = [
@@ -261,13 +200,6 @@ def test_log_dir_and_tensorboard_together_and_a_name_with_a_suffix(tmp_path, cap
     assert (log / "progress.csv").read_text().strip() and (log / "learning_curves.png").exists()
     assert list((board / "MonteCarloControl_1").glob("events.out.tfevents.*"))  # not dropped for --log-dir's logger
     assert save.is_file() and f"saved to {save}\n" in capsys.readouterr().out  # SB3 adds .zip only without a suffix
-
-
-def test_a_file_that_is_not_a_model(tmp_path):
-    bogus = tmp_path / "bogus.zip"
-    bogus.write_bytes(b"not a zip at all")
-    result = run_cli("show", str(bogus))
-    assert result.returncode != 0 and "Traceback" not in result.stderr and "not a" in result.stderr
 
 
 # --------------------------------------------------------------------------------------- gym packages

@@ -20,6 +20,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from cli_helpers import FOREIGN_ENV, one_error_line, run_cli
 
 from sb3_mc.cli import main
 
@@ -379,3 +380,56 @@ def test_the_table_is_large_and_covers_every_command():
     commands = [shlex.split(line)[0] if line else "" for line, _ in ROWS]
     assert len(ROWS) >= 60 and {"train", "show", "evaluate", "compare"} <= set(commands)
     assert len(set(line for line, _ in ROWS)) == len(ROWS)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train", "--env", "CartPole-v1", "--timesteps", "10"], "unsupported observation space"),
+        (["train", "--env", "NoSuchEnv-v0"], "unknown env id"),
+        (["train", "--env", "GridWorld4x3-v0", "--env-kwargs", "{not json"], "JSON"),
+        (["train", "--env", "GridWorld-v0", "--env-kwargs", '{"rows": 0}'], "rows must be a positive integer"),
+        (["train", "--env", "GridWorld4x3-v0", "--gamma", "2"], "gamma must be a number in"),
+        (["show", "/no/such/model.zip"], "no such file"),
+        (["evaluate", "/no/such/model"], "no such file"),
+        (["train", "--env", "19Walk-v0"], "pass --gym-packages MODULE, or give the id as MODULE:19Walk-v0"),
+        (["train", "--env", "no_such_module:Walk-v0"], "env id 'no_such_module:Walk-v0': cannot import its module"),
+        (["train", "--env", "foreign_env_package:NoWalk-v0"], "importing 'foreign_env_package' does not register"),
+        (["train", "--env", "19Walk-v0", "--gym-packages", "no_such_module"], "cannot import gym package"),
+    ],
+)
+def test_bad_input_gives_one_line_and_exit_code_2(args, message):
+    result = run_cli(*args, env=FOREIGN_ENV)  # foreign_env_package can be imported, but nothing imports it here
+    assert message in one_error_line(result)
+
+
+def test_an_unwritable_save_is_refused_before_training():
+    """A billion steps would take hours: the --save that cannot be written stops the command before the first."""
+    args = ["--timesteps", "1000000000", "--no-progress", "--save", "/proc/sb3-mc/model"]
+    result = run_cli("train", "--env", "GridWorld4x3-v0", *args)
+    assert "--save /proc/sb3-mc/model: cannot write in /proc" in one_error_line(result) and result.stdout == ""
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write in read-only folders and files")
+def test_a_read_only_folder_or_file_is_refused(tmp_path):
+    folder = tmp_path / "read_only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    model = tmp_path / "model.zip"
+    model.write_text("kept as it is")
+    model.chmod(0o444)
+    try:
+        train = ["train", "--env", "GridWorld4x3-v0", "--timesteps", "300", "--no-progress"]
+        assert f"cannot write in {folder}" in one_error_line(run_cli(*train, "--save", str(folder / "model")))
+        assert "is read-only" in one_error_line(run_cli(*train, "--save", str(model)))
+        assert sorted(path.name for path in tmp_path.iterdir()) == ["model.zip", "read_only"]
+        assert not any(folder.iterdir()) and model.read_text() == "kept as it is"
+    finally:
+        folder.chmod(0o755)
+
+
+def test_a_file_that_is_not_a_model(tmp_path):
+    bogus = tmp_path / "bogus.zip"
+    bogus.write_bytes(b"not a zip at all")
+    result = run_cli("show", str(bogus))
+    assert result.returncode != 0 and "Traceback" not in result.stderr and "not a" in result.stderr
