@@ -188,20 +188,6 @@ def test_evaluate_policy_with_the_optimal_policy():
     assert abs(np.mean(returns) - expected) < 4 * np.std(returns) / np.sqrt(len(returns))
 
 
-@pytest.mark.parametrize("actions", [np.array([0, 2]), np.array([0.5, 1]), np.array([[0, 1, 1]]), np.array([-1, 0])])
-def test_invalid_actions(actions):
-    env = BlackjackVecEnv(2, seed=0)
-    env.reset()
-    with pytest.raises(ValueError):
-        env.step(actions)
-
-
-@pytest.mark.parametrize("n_envs", [0, -1, 2.0, True, "4"])
-def test_invalid_n_envs(n_envs):
-    with pytest.raises(ValueError, match="n_envs"):
-        BlackjackVecEnv(n_envs)
-
-
 def test_get_attr_env_method_env_is_wrapped():
     env = BlackjackVecEnv(3, seed=0, start_states=[FIG_5_3_STATE])
     assert env.get_attr("render_mode") == [None] * 3 and env.render_mode is None
@@ -302,29 +288,6 @@ def test_dealt_naturals_pay_by_the_rules(sab, natural):
     assert rewards.max() <= 1.0  # a chosen soft 21 is a hand reached in play: never a natural's 1.5
 
 
-@pytest.mark.parametrize(
-    "bad",
-    [(3, 5, 0), (22, 5, 0), (11, 5, 1), (13, 0, 1), (13, 11, 0), (21, 10, 2), (13.5, 2, 1), ("13", 2, 1), (13, 2)],
-)
-def test_invalid_start_states_are_named(bad):
-    with pytest.raises(ValueError, match="start state") as error:
-        BlackjackVecEnv(2, start_states=[(20, 10, 0), bad])
-    assert repr(bad) in str(error.value)
-    if all(isinstance(v, int) for v in bad) and len(bad) == 3:
-        assert "hard sum 4-21" in str(error.value) and "soft sum 12-21" in str(error.value)
-
-
-@pytest.mark.parametrize("bad", [[], (13, 2, 1), 13, "13,2,1"])
-def test_malformed_start_states(bad):
-    with pytest.raises(ValueError, match="start_states"):
-        BlackjackVecEnv(2, start_states=bad)
-
-
-def test_exploring_starts_and_start_states_together_are_refused():
-    with pytest.raises(ValueError, match="not both"):
-        BlackjackVecEnv(2, exploring_starts=True, start_states=[FIG_5_3_STATE])
-
-
 def test_set_options_start_applies_to_one_reset():
     env = BlackjackVecEnv(3, seed=0)
     env.set_options([{"start": (21, 10, 0)}, {}, {"start": FIG_5_3_STATE}])
@@ -396,3 +359,8 @@ def test_seed_applies_at_the_next_reset():
     assert run(other) == first
     env.seed(78)
     assert run(env) != first
+
+
+def test_exploring_starts_and_start_states_together_are_refused():
+    with pytest.raises(ValueError, match="not both"):
+        BlackjackVecEnv(2, exploring_starts=True, start_states=[FIG_5_3_STATE])

@@ -21,7 +21,7 @@ import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
-from world_facts import BAD, DETERMINISTIC_NEXT, DOWN, EYE, FREE_STATES, GOOD, LEFT, OBSTACLE, RIGHT, START, UP
+from world_facts import BAD, DETERMINISTIC_NEXT, DOWN, EYE, FREE_STATES, GOOD, LEFT, RIGHT, START, UP
 
 from envs import GridWorldEnv, GridWorldVecEnv
 
@@ -370,15 +370,6 @@ def test_set_options_start_with_exploring_starts():
     assert set(env.reset().tolist()) == {10}
 
 
-@pytest.mark.parametrize("start", [OBSTACLE, GOOD, BAD, 12, -1, 2.5, "2", True])
-def test_set_options_invalid_start(start):
-    env = GridWorldVecEnv(2, seed=0, transition=EYE)
-    env.set_options([{"start": 0}, {}])
-    with pytest.raises(ValueError, match="start state"):  # refused at once, and the options given before stay
-        env.set_options({"start": start})
-    assert env.reset().tolist() == [0, START]
-
-
 # --------------------------------------------------------------------- statistics vs scalar env
 @pytest.mark.parametrize(("state", "action"), [(START, UP), (6, RIGHT), (2, RIGHT), (0, LEFT), (4, RIGHT)])
 def test_transition_frequencies_match_model(state, action):
@@ -530,36 +521,6 @@ def test_rgb_array_images():
         assert np.array_equal(image, scalar.render())
     tiled = env.render()
     assert isinstance(tiled, np.ndarray) and tiled.ndim == 3 and tiled.dtype == np.uint8
-
-
-@pytest.mark.parametrize("n_envs", [0, -1, 1.5, "2", None])
-def test_invalid_n_envs(n_envs):
-    with pytest.raises(ValueError):
-        GridWorldVecEnv(n_envs)
-
-
-def test_broken_layout_raises():
-    with pytest.raises(ValueError, match="obstacle"):
-        GridWorldVecEnv(2, obstacles=[(7, 7)])
-
-
-@pytest.mark.parametrize(
-    "actions",
-    [
-        np.array([5, 0, 0]),
-        np.array([0, -1, 0]),
-        np.array([0, 1.5, 0]),
-        np.array([0, 1]),
-        np.array([0, 1, 2, 3]),
-        np.zeros((3, 2), dtype=int),
-    ],
-    ids=["5", "-1", "1.5", "too-few", "too-many", "3x2"],
-)
-def test_invalid_actions(actions):
-    env = GridWorldVecEnv(3, seed=0)
-    env.reset()
-    with pytest.raises(ValueError):
-        env.step(actions)
 
 
 def test_column_and_numpy_integer_actions_are_accepted_floats_are_not():

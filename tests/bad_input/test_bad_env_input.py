@@ -12,8 +12,9 @@ import time
 
 import numpy as np
 import pytest
-from world_facts import EYE, RIGHT, START
+from world_facts import BAD, EYE, GOOD, OBSTACLE, RIGHT, START
 
+import envs
 import envs.memory
 from envs import BlackjackVecEnv, GridWorldEnv, GridWorldVecEnv
 from envs.checks import LONGEST_EPISODE, REWARD_LIMIT
@@ -392,3 +393,90 @@ def test_small_envs_do_not_read_the_memory(monkeypatch):
 def test_available_memory_is_read_from_the_machine():
     assert 0 < envs.memory.available_bytes() < 2**63 - 1
     assert envs.memory.usable_bytes() == pytest.approx(envs.memory.available_bytes() / 2, rel=0.05)
+
+
+@pytest.mark.parametrize("action", [4, -1, 1.5, "a", None, (1,)])
+def test_invalid_action_raises_value_error(action):
+    env = GridWorldEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step(action)
+
+
+@pytest.mark.parametrize("start", [OBSTACLE, GOOD, BAD, 12, -1, 100, 2.5, "2", [2], (2, 0)])
+def test_reset_start_option_invalid(start):
+    env = GridWorldEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.reset(options={"start": start})
+
+
+@pytest.mark.parametrize("start", [2.0, np.float64(2.0)], ids=["float", "np.float64"])
+def test_reset_start_option_rejects_integral_float(start):
+    # The spec says a non-int start index is a ValueError; a float that happens to be integral is
+    # still not an int index.
+    env = GridWorldEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.reset(options={"start": start})
+
+
+def test_invalid_render_mode_raises():
+    with pytest.raises(ValueError):
+        GridWorldEnv(render_mode="video")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"rows": 0}, r"rows"),
+        ({"cols": -1}, r"cols"),
+        ({"obstacles": [(3, 0)]}, r"obstacle.*outside"),
+        ({"obstacles": [(0, 4)]}, r"obstacle.*outside"),
+        ({"terminals": {(0, 3): 1.0, (5, 5): -1.0}}, r"terminal.*outside"),
+        ({"terminals": {(-1, 0): 1.0}}, r"terminal.*outside"),
+        ({"obstacles": [(2, 0)]}, r"start.*obstacle"),
+        ({"terminals": {(2, 0): 1.0}}, r"start.*terminal"),
+        ({"obstacles": [(1, 1), (0, 3)]}, r"obstacle.*terminal|terminal.*obstacle"),
+        ({"transition": np.eye(4) * 0.5}, r"sum"),
+        ({"transition": [[1.2, -0.2, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, r"negative"),
+        ({"transition": np.full((3, 4), 0.25)}, r"shape"),
+        ({"start": (3, 0)}, r"start.*outside"),
+        ({"start": (0, -1)}, r"start.*outside"),
+    ],
+)
+def test_broken_layout_raises_value_error_naming_problem(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        GridWorldEnv(**kwargs)
+
+
+@pytest.mark.parametrize("actions", [np.array([0, 2]), np.array([0.5, 1]), np.array([[0, 1, 1]]), np.array([-1, 0])])
+def test_invalid_actions(actions):
+    env = BlackjackVecEnv(2, seed=0)
+    env.reset()
+    with pytest.raises(ValueError):
+        env.step(actions)
+
+
+@pytest.mark.parametrize("n_envs", [0, -1, 2.0, True, "4"])
+def test_invalid_n_envs(n_envs):
+    with pytest.raises(ValueError, match="n_envs"):
+        BlackjackVecEnv(n_envs)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [(3, 5, 0), (22, 5, 0), (11, 5, 1), (13, 0, 1), (13, 11, 0), (21, 10, 2), (13.5, 2, 1), ("13", 2, 1), (13, 2)],
+)
+def test_invalid_start_states_are_named(bad):
+    with pytest.raises(ValueError, match="start state") as error:
+        BlackjackVecEnv(2, start_states=[(20, 10, 0), bad])
+    assert repr(bad) in str(error.value)
+    if all(isinstance(v, int) for v in bad) and len(bad) == 3:
+        assert "hard sum 4-21" in str(error.value) and "soft sum 12-21" in str(error.value)
+
+
+@pytest.mark.parametrize("bad", [[], (13, 2, 1), 13, "13,2,1"])
+def test_malformed_start_states(bad):
+    with pytest.raises(ValueError, match="start_states"):
+        BlackjackVecEnv(2, start_states=bad)
