@@ -1,8 +1,9 @@
 """Runs the ```bash examples of the docs for tests/test_docs.py, cheaply: one forked process per block.
 
 Starting `sb3-mc` afresh costs about 2 s of CPU (torch and Stable-Baselines3 are imported each time), and the docs
-hold some forty commands. So a block runs in a child forked from the test process, which has imported them
-already, and each of its lines runs there as the venv would run it:
+hold some forty commands. So a block runs in a child of multiprocessing's fork server, which has imported them
+once, and each of its lines runs there as the venv would run it. Not a child forked from the test process: once
+torch has run an operation there, its thread pool makes a forked child hang in its first parallel operation.
 
 - `sb3-mc ...` and `sb3-mc-zoo ...`: the venv's console-script entry point of that name, called with the words;
 - `python -m MODULE ...` and `python SCRIPT ...`: the module or script run as `__main__` with that `sys.argv`;
@@ -26,6 +27,15 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 HEREDOC = re.compile(r"^cat > (\S+) <<'(\w+)'$")
+# What the fork server imports before it forks a block's child (none of it runs torch, so no threads are forked).
+PRELOAD = [
+    "doc_shell",
+    "torch",
+    "stable_baselines3",
+    "sb3_mc.mc_control",
+    "sb3_mc.cli.train",
+    "sb3_mc.cli.compare.command",
+]
 
 
 def commands_of(text: str) -> list[tuple]:
@@ -123,7 +133,9 @@ def run_block(text: str, folder: Path, timeout: float = 600.0) -> tuple[int, str
     """Run a bash block's commands in a child forked from this process, in `folder`: (exit code, output)."""
     steps = commands_of(text)
     output = folder / ".block-output"
-    child = multiprocessing.get_context("fork").Process(target=_child, args=(steps, str(folder), str(output)))
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(PRELOAD)  # heeded when this process starts its fork server
+    child = context.Process(target=_child, args=(steps, str(folder), str(output)))
     child.start()
     child.join(timeout)
     if child.is_alive():
