@@ -214,7 +214,7 @@ def test_terminated_episodes_count_even_without_learning_from_truncated():
 
 def test_env_without_time_limit_does_not_hang():
     env = GridWorldEnv(**CORRIDOR)  # no TimeLimit: the greedy "UP" loops forever
-    model = start_from_up(make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50))
+    model = start_from_up(make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50, seed=0))
     with pytest.warns(UserWarning, match="without ending") as record:
         model.learn(300)
     assert sum("without ending" in str(w.message) for w in record) == 1
