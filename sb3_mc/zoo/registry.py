@@ -4,12 +4,12 @@ RL Zoo looks an algorithm up by name in three module-level dicts: `rl_zoo3.utils
 scripts build `--algo`'s choices from it and call `ALGOS[algo](...)` or `ALGOS[algo].load(...)`),
 `rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER` (`-optimize` samples each trial with it) and `HYPERPARAMS_CONVERTER`
 (`--storage ... --study-name ... --trial-id N` turns a stored trial's params into hyperparameters). Adding to those
-dicts in place reaches every module that imported them. RL Zoo is imported only here, when `register` runs.
+dicts in place reaches every module that imported them. RL Zoo and the algorithm (torch) are imported only here,
+when `register` runs.
 """
 
 from __future__ import annotations
 
-from sb3_mc.mc_control import MonteCarloControl
 from sb3_mc.zoo.sampler import convert_mc_params, sample_mc_params
 
 ALGO = "mc"
@@ -18,6 +18,8 @@ INSTALL = "pip install 'sb3-mc[zoo]'"
 
 def register() -> None:
     """Make "mc" known to RL Zoo (calling it again changes nothing); ImportError says what to install."""
+    from sb3_mc.mc_control import MonteCarloControl  # here, so that a mistyped command line is refused at once
+
     try:
         from rl_zoo3 import hyperparams_opt, utils
     except ImportError as error:
