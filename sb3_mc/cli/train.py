@@ -40,8 +40,12 @@ def prediction_target(spec: str, env: gym.Env, gamma: float, gym_packages: list[
 
     "random" is the equiprobable policy as a table of action probabilities, so that the model keeps it when saved
     (`show` compares with its exact values, `evaluate` plays it); the model's seed draws its actions."""
-    from sb3_mc.common.tabular_spaces import StateIndexer
+    from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 
+    try:  # before the action space is read as Discrete
+        check_tabular_spaces(env.observation_space, env.action_space)
+    except ValueError as error:
+        raise CliError(f"cannot train on {env.spec.id if env.spec else env}: {error}") from None
     if spec == "random":
         n_actions = int(cast(spaces.Discrete, env.action_space).n)
         return np.full((StateIndexer(env.observation_space).n_states, n_actions), 1.0 / n_actions)

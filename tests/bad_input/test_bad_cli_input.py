@@ -35,6 +35,10 @@ CMP = "compare --env GridWorld4x3-v0 --timesteps 200 --seeds 1 --algos mc --eval
 
 # (command line, a part of the error line)
 ROWS: list[tuple[str, str]] = [
+    (
+        "train --env MountainCarContinuous-v0 --algo mc-prediction --policy random --timesteps 300 --no-progress",
+        "cannot train on MountainCarContinuous-v0: ",
+    ),
     # ---------------------------------------------------------------------------------------------- train: numbers
     (f"{GRID} --timesteps 0", "argument --timesteps: must be a positive integer"),
     (f"{GRID} --timesteps -5", "argument --timesteps: must be a positive integer"),
