@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from sb3_mc.common.exploring_starts import HOW_TO_RANDOMISE, ExploringStarts, fixed_start_message
+from sb3_mc.common.exploring_starts import ExploringStarts, fixed_start_message
 from sb3_mc.common.user_warnings import warn
 from sb3_mc.common.vec_attrs import first_env_attr
 
-__all__ = ["HOW_TO_RANDOMISE", "WATCHED_STARTS", "StartWatch", "env_randomizes_starts", "fixed_start_message"]
+__all__ = ["WATCHED_STARTS", "StartWatch", "env_randomizes_starts"]
 
 WATCHED_STARTS = 100
 _MISSING = object()

@@ -25,7 +25,12 @@ from sb3_mc.common.averaging import RecencyClock, auto_horizon, auto_recency
 from sb3_mc.common.env_ids import qualified_id
 from sb3_mc.common.episode_cuts import LongEpisodeCuts
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
-from sb3_mc.common.exploring_starts import make_env, random_starts_while_learning, starts_only_while_learning
+from sb3_mc.common.exploring_starts import (
+    fixed_start_message,
+    make_env,
+    random_starts_while_learning,
+    starts_only_while_learning,
+)
 from sb3_mc.common.hyperparameters import (
     GAMMA_MIN,
     HyperparameterError,
@@ -41,7 +46,7 @@ from sb3_mc.common.nonfinite_rewards import NonfiniteRewards, check_nonfinite_re
 from sb3_mc.common.observation_check import checked
 from sb3_mc.common.persistence import Persistence
 from sb3_mc.common.random_streams import algorithm_stream, global_seed, policy_stream
-from sb3_mc.common.start_check import StartWatch, env_randomizes_starts, fixed_start_message
+from sb3_mc.common.start_check import StartWatch, env_randomizes_starts
 from sb3_mc.common.tabular_spaces import StateIndexer, check_tabular_spaces
 from sb3_mc.common.time_limits import episode_cut
 from sb3_mc.common.train_logs import TrainLogs, logger_is_read

@@ -9,13 +9,14 @@ import warnings
 from types import FrameType
 
 
-def _folder(origin: str | None) -> str:
-    return os.path.dirname(os.path.abspath(origin or "")) + os.sep
+def _folder(path: str) -> str:
+    return os.path.dirname(os.path.abspath(path)) + os.sep
 
 
-# SB3's folder is found without importing SB3 (and torch), which the command line may not need.
-_SB3 = importlib.util.find_spec("stable_baselines3")
-_LIBRARIES = (_folder(_SB3.origin if _SB3 else None), _folder(os.path.dirname(os.path.abspath(__file__))))
+# SB3's folder is found without importing SB3 (and torch), which the command line may not need; SB3 is a
+# dependency, so its spec is there.
+_SB3_INIT = getattr(importlib.util.find_spec("stable_baselines3"), "origin", None) or ""
+_LIBRARIES = tuple(_folder(path) for path in (_SB3_INIT, os.path.dirname(os.path.abspath(__file__))) if path)
 
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:
