@@ -7,6 +7,7 @@ both halves run on the same machine at the same moment, so the noise of a shared
     python bench/bench_learn_speed.py                      # 4x3 world and 100x100 open grid, 1024 envs
     python bench/bench_learn_speed.py --n-envs 4096 --worlds 4x3
     python bench/bench_learn_speed.py --algos mc off-policy prediction off-policy-prediction
+    python bench/bench_learn_speed.py --worlds 100x100 --warm-up 20000   # later in training
 """
 
 from __future__ import annotations
@@ -68,6 +69,13 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=1024)
     parser.add_argument("--vec-steps", type=int, default=300, help="vectorized steps per half round")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument(
+        "--warm-up",
+        type=int,
+        default=None,
+        help="vectorized steps learnt before the rounds (default: half a round); later in training the episodes "
+        "of the 100x100 grid are shorter and its updates more frequent",
+    )
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, python {platform.python_version()}, n_envs={args.n_envs}")
     rng = np.random.default_rng(0)
@@ -77,7 +85,7 @@ def main() -> None:
             model = make_model(algo, GridWorldVecEnv(args.n_envs, seed=1, exploring_starts=True, **WORLDS[world]))
             steps = args.vec_steps * args.n_envs
             raw_rate(raw_env, args.vec_steps // 2, rng)  # warm-up
-            learn_rate(model, steps // 2)
+            learn_rate(model, (args.vec_steps // 2 if args.warm_up is None else args.warm_up) * args.n_envs)
             raws, learns = [], []
             for _ in range(args.rounds):
                 raws.append(raw_rate(raw_env, args.vec_steps, rng))

@@ -29,7 +29,6 @@ from envs.blackjack_model import (
 from envs.checks import check_flag, check_seed, is_integer
 from envs.copy_view import CopyView
 from envs.native_vec_env import NativeVecEnv
-from envs.running_info import RUNNING_INFO
 
 Observation = tuple[int, int, int]
 
@@ -276,13 +275,11 @@ class BlackjackVecEnv(NativeVecEnv):
         self._natural &= ~hit
         dones = ~hit | (self._raw > 21)
         self._length += 1
-        infos: list[dict[str, Any]] = [RUNNING_INFO] * self.num_envs
         finished = np.flatnonzero(dones)
+        # every reward before the last is 0, so the return of the hand is its last reward
+        last = (player_sum[finished], show[finished], usable[finished])
+        infos = self._step_infos(finished, last, None, rewards[finished].astype(np.float64), self._length[finished])
         if finished.size:
-            last = zip(player_sum[finished].tolist(), show[finished].tolist(), usable[finished].tolist(), strict=True)
-            # every reward before the last is 0, so the return of the hand is its last reward
-            returns = rewards[finished].tolist()
-            self._finish_infos(infos, finished, last, [False] * finished.size, returns, self._length[finished].tolist())
             self._deal(finished)
         return self._observations(), rewards, dones, infos
 

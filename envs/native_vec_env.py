@@ -23,6 +23,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from envs.checks import check_positive_integer, check_seed
 from envs.copy_view import CopyView
 from envs.memory import check_fits
+from envs.step_infos import FinishedEpisodes, StepInfos
 
 #: What every copy shares whatever the game: its render mode, its spec and the one generator of the VecEnv.
 COMMON_SHARED_NAMES = frozenset({"render_mode", "spec", "np_random", "np_random_seed"})
@@ -202,25 +203,29 @@ class NativeVecEnv(VecEnv):
             f"an integer dtype (numpy integers are fine; bools, floats and strings are not), got {got}"
         )
 
-    def _finish_infos(
+    def _step_infos(
         self,
-        infos: list[dict[str, Any]],
         finished: np.ndarray,
-        last_observations: Iterable[Any],
-        truncated: Iterable[bool],
-        returns: Iterable[float],
-        lengths: Iterable[int],
-    ) -> None:
-        """Write DummyVecEnv's and Monitor's infos of the episodes that ended in the copies `finished`."""
-        t = round(time.time() - self._t_start, 6)
-        for i, last, was_cut, ret, length in zip(
-            finished.tolist(), last_observations, truncated, returns, lengths, strict=True
-        ):
-            infos[i] = {
-                "TimeLimit.truncated": was_cut,
-                "terminal_observation": last,
-                "episode": {"r": ret, "l": length, "t": t},
-            }
+        last_observations: np.ndarray | tuple[np.ndarray, ...],
+        truncated: np.ndarray | None,
+        returns: np.ndarray,
+        lengths: np.ndarray,
+    ) -> StepInfos:
+        """The infos of a step in which the copies `finished` ended (the other arrays: one entry per finished copy).
+
+        DummyVecEnv's and Monitor's dicts, built when the list is first read (see `envs.step_infos`).
+        """
+        if not finished.size:
+            return StepInfos(self.num_envs, None)
+        episodes = FinishedEpisodes(
+            envs=finished,
+            last_observations=last_observations,
+            truncated=np.zeros(finished.size, dtype=bool) if truncated is None else truncated,
+            returns=returns,
+            lengths=lengths,
+            seconds=round(time.time() - self._t_start, 6),
+        )
+        return StepInfos(self.num_envs, episodes)
 
     # ------------------------------------------------------------------------------- per-copy attributes
     def shared_value(self, name: str) -> Any:

@@ -17,7 +17,6 @@ from envs.copy_view import CopyView
 from envs.grid_world import GridWorldEnv
 from envs.layout import ModelArrays
 from envs.native_vec_env import NativeVecEnv
-from envs.running_info import RUNNING_INFO
 
 _PER_COPY_STATE = frozenset({"s", "lastaction"})
 
@@ -183,17 +182,15 @@ class GridWorldVecEnv(NativeVecEnv):
         else:
             truncated = (self._ep_length >= self.max_episode_steps) > terminated  # at the limit and not terminated
             dones = terminated | truncated
-        infos: list[dict[str, Any]] = [RUNNING_INFO] * self.num_envs
         finished = np.flatnonzero(dones)
+        infos = self._step_infos(
+            finished,
+            state[finished],
+            None if truncated is None else truncated[finished],
+            self._ep_return[finished],
+            self._ep_length[finished],
+        )
         if finished.size:
-            self._finish_infos(
-                infos,
-                finished,
-                state[finished].tolist(),
-                truncated[finished].tolist() if truncated is not None else [False] * finished.size,
-                [round(ret, 6) for ret in self._ep_return[finished].tolist()],
-                self._ep_length[finished].tolist(),
-            )
             state[finished] = self._starts(finished.size)
             self._ep_return[finished] = 0.0
             self._ep_length[finished] = 0

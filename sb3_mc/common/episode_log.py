@@ -115,12 +115,13 @@ class EpisodeLog:
 
     def end(self, envs: np.ndarray, truncated: np.ndarray) -> None:
         """The running episodes of `envs` end with the last appended step; their next episodes start now."""
+        starts = self.start[envs]
+        steps = self.t * envs.size - int(starts.sum())  # the steps of these episodes, an exact integer
         if self.wait_fraction is not None and not self._pending and envs.size:
-            mean_length = (self.t - self.start[envs]).mean()
-            self.due = self.t + max(1, int(self.wait_fraction * mean_length))
-        self._pending.append((envs, self.start[envs], self.t, truncated))
+            self.due = self.t + max(1, int(self.wait_fraction * (steps / envs.size)))
+        self._pending.append((envs, starts, self.t, truncated))
         self.n_pending += envs.size
-        self.pending_steps += int(self.t * envs.size - self.start[envs].sum())
+        self.pending_steps += steps
         self.start[envs] = self.t
 
     def drop(self, envs: np.ndarray) -> None:
@@ -146,12 +147,16 @@ class EpisodeLog:
         longest = int(lengths.max()) if lengths.size else 0
         steps = np.arange(longest)[:, None]
         valid = steps < lengths[None, :]
-        rows = (starts[None, :] + steps) % self.capacity
-        cols = envs[None, :]
+        first_rows = starts % self.capacity
+        rows = first_rows[None, :] + steps
+        if int(first_rows.max(initial=0)) + longest > self.capacity:  # some rows wrap round the ring
+            rows %= self.capacity
+        flat = rows * self.n_envs + envs[None, :]  # one index per entry: three 1-D takes instead of 2-D gathers
+        rewards = np.where(valid, self.rewards.take(flat), np.float64(0.0))  # float64: returns are summed in it
         batch = EpisodeBatch(
-            states=self.states[rows, cols],
-            actions=self.actions[rows, cols],
-            rewards=np.where(valid, self.rewards[rows, cols].astype(np.float64), 0.0),
+            states=self.states.take(flat),
+            actions=self.actions.take(flat),
+            rewards=rewards,
             valid=valid,
             lengths=lengths,
             envs=envs,

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 # Rows per block of the scaled reverse cumulative sum, chosen so that gamma**block stays far from underflow.
 _MIN_SCALE = 1e-150
+
+
+@lru_cache(maxsize=8)
+def _scales(gamma: float, length: int) -> np.ndarray:
+    """gamma**t for t < length (read-only; kept per gamma, so that most batches reuse it)."""
+    scale = gamma ** np.arange(length, dtype=np.float64)
+    scale.flags.writeable = False
+    return scale
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -21,8 +31,13 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
     if gamma == 1.0:
         return np.cumsum(rewards[::-1], axis=0)[::-1]
     block = n_rows if gamma**n_rows > _MIN_SCALE else max(1, int(np.log(_MIN_SCALE) / np.log(gamma)))
+    if block == n_rows:  # one block, nothing after it
+        s = _scales(gamma, max(n_rows, 64))[:n_rows].reshape((n_rows,) + (1,) * (rewards.ndim - 1))
+        returns = np.cumsum((rewards * s)[::-1], axis=0)[::-1]
+        returns /= s
+        return returns
     returns = np.empty(rewards.shape, dtype=np.float64)
-    scale = gamma ** np.arange(block, dtype=np.float64)
+    scale = _scales(gamma, block)
     carry = np.zeros(rewards.shape[1:], dtype=np.float64)
     end = n_rows
     while end > 0:
@@ -41,17 +56,28 @@ def first_visit_mask(keys: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """True at the first occurrence of each key in each column (episode) among the valid entries.
 
     `keys` is a (time, episode) array of non-negative state or state-action ids; the result has the same
-    shape. One stable sort of (episode, key) ids finds every first occurrence of the whole batch at once.
+    shape. The valid entries are coded as (key, episode, time) in one integer and sorted (numpy's vectorised
+    sort, no argsort): each run of equal (key, episode) then starts at the entry's first visit.
     """
     n_rows, n_cols = keys.shape
-    span = int(keys.max(initial=0)) + 2
-    ids = (keys.T + 1) + (np.arange(n_cols, dtype=np.int64) * span)[:, None]
-    ids = np.where(valid.T, ids, 0).ravel()
-    order = ids.argsort(kind="stable")
-    ordered = ids[order]
-    starts = np.empty(ordered.size, dtype=bool)
-    starts[:1] = True
-    np.not_equal(ordered[1:], ordered[:-1], out=starts[1:])
-    mask = np.zeros(ids.size, dtype=bool)
-    mask[order[starts]] = True
-    return mask.reshape(n_cols, n_rows).T & valid
+    where = np.flatnonzero(valid)  # time-major positions of the valid entries
+    times, episodes = np.divmod(where, n_cols)
+    codes = (keys.ravel()[where] * n_cols + episodes) * n_rows + times
+    codes.sort()
+    pairs, times = np.divmod(codes, n_rows)
+    first = np.empty(pairs.size, dtype=bool)
+    first[:1] = True
+    np.not_equal(pairs[1:], pairs[:-1], out=first[1:])
+    mask = np.zeros(n_rows * n_cols, dtype=bool)
+    mask[times[first] * n_cols + pairs[first] % n_cols] = True
+    return mask.reshape(n_rows, n_cols)
+
+
+def sorted_unique(values: np.ndarray) -> np.ndarray:
+    """The distinct values of a sorted 1-D array (np.unique without its sort)."""
+    if values.size < 2:
+        return values
+    keep = np.empty(values.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(values[1:], values[:-1], out=keep[1:])
+    return values[keep]

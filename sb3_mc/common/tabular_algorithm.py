@@ -20,10 +20,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from envs.checks import check_flag
+from envs.step_infos import StepInfos
 from sb3_mc.common.arguments import check_construction_arguments, check_env_spaces
 from sb3_mc.common.averaging import RecencyClock, auto_horizon, auto_recency
 from sb3_mc.common.env_ids import qualified_id
 from sb3_mc.common.episode_cuts import LongEpisodeCuts
+from sb3_mc.common.episode_infos import EpisodeInfoBuffer
 from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
 from sb3_mc.common.exploring_starts import (
     fixed_start_message,
@@ -349,6 +351,9 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
             total_timesteps, callback = self._setup_learn(
                 int(total_timesteps), callback, reset_num_timesteps, tb_log_name, progress_bar
             )
+            if not isinstance(self.ep_info_buffer, EpisodeInfoBuffer):  # SB3 made a deque: one that takes arrays too
+                assert self.ep_info_buffer is not None  # made by _setup_learn
+                self.ep_info_buffer = EpisodeInfoBuffer(self.ep_info_buffer, maxlen=self.ep_info_buffer.maxlen)
             n_envs = self.env.num_envs
             self._episodes_per_update, self._steps_per_update, wait = update_rule(self.episodes_per_update, n_envs)
             if env_was_reset or self._log is None or self._log.n_envs != n_envs:
@@ -442,20 +447,29 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
             self._starts_checked = True
 
     def _finish(self, finished: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        """Record the finished episodes' statistics and hand them to the log, pending until `_learning_due`."""
-        truncated = np.zeros(finished.size, dtype=bool)
-        key = self._truncation_key
+        """Record the finished episodes' statistics and hand them to the log, pending until `_learning_due`.
+
+        A native VecEnv's infos carry the finished episodes as arrays (`StepInfos.finished`): read as they are
+        while nothing has read the dicts (a wrapper or callback that did may have changed them).
+        """
         assert self.ep_info_buffer is not None and self.ep_success_buffer is not None  # made by _setup_learn
-        for j, i in enumerate(finished.tolist()):
-            info = infos[i]
-            if info.get(key, False):
-                truncated[j] = True
-            episode = info.get("episode")
-            if episode is not None:
-                self.ep_info_buffer.append(episode)
-            success = info.get("is_success")
-            if success is not None:
-                self.ep_success_buffer.append(success)
+        episodes = infos.finished if isinstance(infos, StepInfos) and not infos.built else None
+        if episodes is not None and isinstance(self.ep_info_buffer, EpisodeInfoBuffer):
+            truncated = episodes.truncated
+            self.ep_info_buffer.add(episodes)
+        else:
+            truncated = np.zeros(finished.size, dtype=bool)
+            key = self._truncation_key
+            for j, i in enumerate(finished.tolist()):
+                info = infos[i]
+                if info.get(key, False):
+                    truncated[j] = True
+                episode = info.get("episode")
+                if episode is not None:
+                    self.ep_info_buffer.append(episode)
+                success = info.get("is_success")
+                if success is not None:
+                    self.ep_success_buffer.append(success)
         self._episode_num += finished.size
         self._episodes_seen += finished.size
         finished, truncated = self._drop_poisoned(finished, truncated)

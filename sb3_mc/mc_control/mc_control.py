@@ -14,7 +14,7 @@ from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.hyperparameters import check_alpha, check_epsilon, check_non_negative
 from sb3_mc.common.q_tables import QTableViews
-from sb3_mc.common.returns import discounted_returns, first_visit_mask
+from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.mc_control.tabular_policy import TabularPolicy
 
@@ -157,7 +157,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         mask = first_visit_mask(keys, batch.valid) if self.first_visit else batch.valid
         weight = self._recency_weight([self._w_flat])
         touched = accumulate(self._q_flat, self._w_flat, self._n_flat, keys[mask], returns[mask], self.alpha, weight)
-        self._improve(np.unique(touched // self.n_actions))
+        self._improve(sorted_unique(touched // self.n_actions))
 
     def _record_train_stats(self) -> None:
         self.logger.record("train/states_visited", int(self.visited.sum()))

@@ -14,7 +14,7 @@ from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.hyperparameters import HyperparameterError, check_unit_interval
 from sb3_mc.common.probability_tables import check_behaviour, cumulative_by_action, epsilon_greedy, sample_actions
 from sb3_mc.common.q_tables import QTableViews
-from sb3_mc.common.returns import discounted_returns, first_visit_mask
+from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.mc_control.tabular_policy import TabularPolicy
 from sb3_mc.off_policy_control.behaviour_log import BehaviourBatch, BehaviourLog
@@ -241,7 +241,7 @@ class OffPolicyMonteCarloControl(QTableViews, TabularMonteCarlo):
         if self.recency_in_use:
             weights = weights * self._recency_weight([self._w_flat])
         touched = weighted_update(self._q_flat, self._w_flat, self._n_flat, keys, weights, returns)
-        self._improve(np.unique(touched // n_actions))
+        self._improve(sorted_unique(touched // n_actions))
 
     # ------------------------------------------------------------------------------------- logging
     def _reset_batch_stats(self) -> None:
