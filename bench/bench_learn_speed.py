@@ -8,6 +8,8 @@ both halves run on the same machine at the same moment, so the noise of a shared
     python bench/bench_learn_speed.py --n-envs 4096 --worlds 4x3
     python bench/bench_learn_speed.py --algos mc off-policy prediction off-policy-prediction
     python bench/bench_learn_speed.py --worlds 100x100 --warm-up 20000   # later in training
+    python bench/bench_learn_speed.py --worlds 100x100 --n-envs 4096 --memory 3000   # and its peak memory
+    python bench/bench_learn_speed.py --worlds 4x3 --one-env             # one Gymnasium env in a DummyVecEnv
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ import argparse
 import platform
 import statistics
 import time
+import tracemalloc
 
 import numpy as np
 
 from envs import GridWorldVecEnv
 from sb3_mc import MonteCarloControl, MonteCarloPrediction, OffPolicyMonteCarloControl
+from sb3_mc.common.exploring_starts import random_starts_while_learning
 
 GAMMA = 0.999
 WORLDS = {
@@ -62,6 +66,46 @@ def learn_rate(model, n_steps: int) -> float:
     return (model.num_timesteps - start_steps) / (time.perf_counter() - start)
 
 
+def one_env(rounds: int, steps: int) -> None:
+    """`learn` on one Gymnasium env (GridWorld4x3-v0 from its id, so in SB3's DummyVecEnv) against stepping the same
+    kind of env, made by another model, with random actions (random starts on, as while learning)."""
+    model = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=0)
+    other = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=1).env
+    pool = np.random.default_rng(0).integers(0, 4, size=(256, 1))
+    model.learn(steps // 4)
+    raws, learns = [], []
+    for _ in range(rounds):
+        other.reset()
+        with random_starts_while_learning(other):
+            start = time.perf_counter()
+            for i in range(steps):
+                other.step(pool[i % len(pool)])
+            raws.append(steps / (time.perf_counter() - start))
+        learns.append(learn_rate(model, steps))
+    raw, learn = statistics.median(raws), statistics.median(learns)
+    print(
+        f"one env (DummyVecEnv): raw {raw / 1e3:6.1f}k steps/s  learn {learn / 1e3:6.1f}k steps/s  "
+        f"ratio {learn / raw:.3f}"
+    )
+
+
+def memory(world: str, n_envs: int, vec_steps: int) -> None:
+    """Peak memory of `learn` (tracemalloc, which sees numpy's buffers) and what the log of running episodes holds."""
+    model = make_model("mc", GridWorldVecEnv(n_envs, seed=1, exploring_starts=True, **WORLDS[world]))
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    model.learn(vec_steps * n_envs)
+    peak = tracemalloc.get_traced_memory()[1] - before
+    tracemalloc.stop()
+    log = model._log
+    per_entry = log.states.itemsize + log.actions.itemsize + log.rewards.itemsize
+    print(
+        f"{world:>8} memory, {n_envs} envs, {vec_steps} vectorized steps: peak {peak / 1e6:.1f} MB above the model "
+        f"before learn; the log keeps {per_entry} bytes per env per step in a ring of {log.capacity} steps "
+        f"({log.capacity * n_envs * per_entry / 1e6:.1f} MB)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
@@ -76,6 +120,8 @@ def main() -> None:
         help="vectorized steps learnt before the rounds (default: half a round); later in training the episodes "
         "of the 100x100 grid are shorter and its updates more frequent",
     )
+    parser.add_argument("--one-env", action="store_true", help="also measure one Gymnasium env in a DummyVecEnv")
+    parser.add_argument("--memory", type=int, default=0, help="also measure the peak memory of this many steps")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, python {platform.python_version()}, n_envs={args.n_envs}")
     rng = np.random.default_rng(0)
@@ -97,6 +143,10 @@ def main() -> None:
                 + ", ".join(f"{b / a:.3f}" for a, b in zip(raws, learns, strict=True))
                 + ")"
             )
+        if args.memory:
+            memory(world, args.n_envs, args.memory)
+    if args.one_env:
+        one_env(args.rounds, 20_000)
 
 
 if __name__ == "__main__":

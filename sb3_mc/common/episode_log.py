@@ -26,6 +26,21 @@ class EpisodeBatch:
         return replace(self, lengths=self.lengths[keep], envs=self.envs[keep], **per_step)
 
 
+def ring_positions(starts: np.ndarray, envs: np.ndarray, longest: int, capacity: int, n_envs: int) -> np.ndarray:
+    """Flat positions, in a (capacity, n_envs) ring, of the first `longest` steps of episodes starting at `starts`.
+
+    A (longest, episodes) array: step t of episode k is row (starts[k] + t) % capacity of column envs[k]. One
+    flat index per entry, so that a batch is gathered with 1-D `take`s (cheaper than 2-D fancy indexing).
+    """
+    first_rows = starts % capacity
+    flat = first_rows[None, :] + np.arange(longest)[:, None]
+    if int(first_rows.max(initial=0)) + longest > capacity:  # some rows wrap round the ring
+        flat %= capacity
+    flat *= n_envs
+    flat += envs[None, :]
+    return flat
+
+
 # The fields of an `EpisodeBatch` (and its subclasses) with one entry per episode; the others are (time, episode).
 _PER_EPISODE = ("lengths", "envs")
 
@@ -145,23 +160,25 @@ class EpisodeLog:
         self.due = None
         lengths = ends - starts
         longest = int(lengths.max()) if lengths.size else 0
-        steps = np.arange(longest)[:, None]
-        valid = steps < lengths[None, :]
-        first_rows = starts % self.capacity
-        rows = first_rows[None, :] + steps
-        if int(first_rows.max(initial=0)) + longest > self.capacity:  # some rows wrap round the ring
-            rows %= self.capacity
-        flat = rows * self.n_envs + envs[None, :]  # one index per entry: three 1-D takes instead of 2-D gathers
-        rewards = np.where(valid, self.rewards.take(flat), np.float64(0.0))  # float64: returns are summed in it
-        batch = EpisodeBatch(
+        valid = np.arange(longest)[:, None] < lengths[None, :]
+        flat = ring_positions(starts, envs, longest, self.capacity, self.n_envs)
+        return self._batch(starts, envs, lengths, valid, flat), truncated
+
+    def _batch(
+        self, starts: np.ndarray, envs: np.ndarray, lengths: np.ndarray, valid: np.ndarray, flat: np.ndarray
+    ) -> EpisodeBatch:
+        """The batch of the episodes of `envs` that began at `starts` (`flat`: their positions in the ring).
+
+        A subclass that keeps more per step adds its arrays here (they start at the same steps).
+        """
+        return EpisodeBatch(
             states=self.states.take(flat),
             actions=self.actions.take(flat),
-            rewards=rewards,
+            rewards=np.where(valid, self.rewards.take(flat), np.float64(0.0)),  # float64: returns are summed in it
             valid=valid,
             lengths=lengths,
             envs=envs,
         )
-        return batch, truncated
 
     def running(self) -> dict[str, np.ndarray]:
         """The steps of the running episodes (no episode may be pending), as arrays to save and `restore`."""
@@ -169,15 +186,13 @@ class EpisodeLog:
             raise RuntimeError("pending episodes must be learnt from before the running ones are saved")
         lengths = self.lengths()
         longest = int(lengths.max(initial=0))
-        steps = np.arange(longest)[:, None]
-        rows = (self.start[None, :] + steps) % self.capacity
-        cols = np.arange(self.n_envs)[None, :]
-        valid = steps < lengths[None, :]
+        valid = np.arange(longest)[:, None] < lengths[None, :]
+        flat = ring_positions(self.start, np.arange(self.n_envs), longest, self.capacity, self.n_envs)
         return {
             "lengths": lengths.copy(),
-            "states": np.where(valid, self.states[rows, cols], 0),
-            "actions": np.where(valid, self.actions[rows, cols], 0),
-            "rewards": np.where(valid, self.rewards[rows, cols], 0.0).astype(np.float32),
+            "states": np.where(valid, self.states.take(flat), 0),
+            "actions": np.where(valid, self.actions.take(flat), 0),
+            "rewards": np.where(valid, self.rewards.take(flat), 0.0).astype(np.float32),
         }
 
     @classmethod

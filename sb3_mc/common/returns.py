@@ -62,9 +62,16 @@ def first_visit_mask(keys: np.ndarray, valid: np.ndarray) -> np.ndarray:
     n_rows, n_cols = keys.shape
     where = np.flatnonzero(valid)  # time-major positions of the valid entries
     times, episodes = np.divmod(where, n_cols)
-    codes = (keys.ravel()[where] * n_cols + episodes) * n_rows + times
+    codes = keys.ravel()[where]
+    del where  # (in place from here on: a batch can hold millions of steps)
+    codes *= n_cols
+    codes += episodes
+    codes *= n_rows
+    codes += times
+    del times, episodes
     codes.sort()
     pairs, times = np.divmod(codes, n_rows)
+    del codes
     first = np.empty(pairs.size, dtype=bool)
     first[:1] = True
     np.not_equal(pairs[1:], pairs[:-1], out=first[1:])

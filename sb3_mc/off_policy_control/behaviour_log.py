@@ -4,8 +4,8 @@ Importance weights need b(A_t|S_t) as it was when the action was taken: an epsil
 greedy policy that changes after every update, and an episode may span several updates. `BehaviourLog` is an
 `EpisodeLog` that also records, for every appended step, the probabilities staged by the algorithm when it
 chose the actions, and hands them out with the finished episodes (`BehaviourBatch.behaviour`, laid out as the
-batch's other arrays). It keeps its own ring of probabilities, indexed by the log's step counter, and its own
-record of the episodes that ended, so it relies only on the log's public methods and its `t` and `start`.
+batch's other arrays). It keeps its own ring of probabilities, indexed by the log's step counter (it grows
+on its own), and adds them to the log's batches in the log's `_batch` hook.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog
+from sb3_mc.common.episode_log import EpisodeBatch, EpisodeLog, ring_positions
 
 
 @dataclass
@@ -33,7 +33,6 @@ class BehaviourLog(EpisodeLog):
         self._b_capacity = capacity
         self._b_oldest = 0
         self._staged: np.ndarray | None = None
-        self._ended: list[tuple[np.ndarray, np.ndarray]] = []
 
     def stage(self, probabilities: np.ndarray) -> None:
         """The probabilities of the actions the next `append` records (one per env)."""
@@ -41,20 +40,13 @@ class BehaviourLog(EpisodeLog):
 
     def clear(self) -> None:
         super().clear()
-        self._ended.clear()
         self._b_oldest = 0
-
-    def _live_oldest(self) -> int:
-        oldest = int(self.start.min())
-        if self._ended:
-            oldest = min(oldest, min(int(starts.min()) for _, starts in self._ended))
-        return oldest
 
     def append(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
         super().append(states, actions, rewards)
         t = self.t - 1
         if t - self._b_oldest >= self._b_capacity:
-            self._b_oldest = self._live_oldest()
+            self._b_oldest = self._true_oldest()
             if t - self._b_oldest >= self._b_capacity:
                 self._grow_behaviour(t)
         staged, self._staged = self._staged, None
@@ -69,39 +61,32 @@ class BehaviourLog(EpisodeLog):
         grown[live % capacity] = self.behaviour[live % self._b_capacity]
         self.behaviour, self._b_capacity = grown, capacity
 
-    def end(self, envs: np.ndarray, truncated: np.ndarray) -> None:
-        self._ended.append((envs, self.start[envs]))
-        super().end(envs, truncated)
+    def _batch(
+        self, starts: np.ndarray, envs: np.ndarray, lengths: np.ndarray, valid: np.ndarray, flat: np.ndarray
+    ) -> BehaviourBatch:
+        """The log's batch with the behaviour probabilities of its steps (from this log's own ring)."""
+        batch = super()._batch(starts, envs, lengths, valid, flat)
+        if self._b_capacity != self.capacity:
+            flat = ring_positions(starts, envs, valid.shape[0], self._b_capacity, self.n_envs)
+        behaviour = np.where(valid, self.behaviour.take(flat), 1.0)
+        if np.isnan(behaviour.sum()):
+            raise RuntimeError("BehaviourLog: a step was appended without its behaviour probability")
+        return BehaviourBatch(**vars(batch), behaviour=behaviour)
 
     def pop_pending(self) -> tuple[BehaviourBatch, np.ndarray]:
         """The pending episodes (see `EpisodeLog.pop_pending`) with the behaviour probabilities of their steps."""
-        ended, self._ended = self._ended, []
         batch, truncated = super().pop_pending()
-        if len(ended) == 1:
-            envs, starts = ended[0]
-        elif ended:
-            envs = np.concatenate([e for e, _ in ended])
-            starts = np.concatenate([s for _, s in ended])
-        else:
-            envs = starts = np.zeros(0, dtype=np.int64)
-        if not np.array_equal(envs, batch.envs):
-            raise RuntimeError("BehaviourLog: the ended episodes disagree with the log's pending ones")
-        steps = np.arange(batch.valid.shape[0])[:, None]
-        rows = (starts[None, :] + steps) % self._b_capacity
-        behaviour = self.behaviour[rows, envs[None, :]]
-        behaviour[~batch.valid] = 1.0
-        if np.isnan(behaviour.sum()):
-            raise RuntimeError("BehaviourLog: a step was appended without its behaviour probability")
-        return BehaviourBatch(**vars(batch), behaviour=behaviour), truncated
+        assert isinstance(batch, BehaviourBatch)  # made by _batch
+        return batch, truncated
 
     def running(self) -> dict[str, np.ndarray]:
         """The running episodes' steps (`EpisodeLog.running`) and their behaviour probabilities ("behaviour")."""
         running = super().running()
         lengths = running["lengths"]
-        steps = np.arange(int(lengths.max(initial=0)))[:, None]
-        rows = (self.start[None, :] + steps) % self._b_capacity
-        valid = steps < lengths[None, :]
-        running["behaviour"] = np.where(valid, self.behaviour[rows, np.arange(self.n_envs)[None, :]], 1.0)
+        longest = int(lengths.max(initial=0))
+        valid = np.arange(longest)[:, None] < lengths[None, :]
+        flat = ring_positions(self.start, np.arange(self.n_envs), longest, self._b_capacity, self.n_envs)
+        running["behaviour"] = np.where(valid, self.behaviour.take(flat), 1.0)
         return running
 
     @classmethod

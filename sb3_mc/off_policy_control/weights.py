@@ -27,9 +27,9 @@ def greedy_steps(greedy: np.ndarray, states: np.ndarray, actions: np.ndarray) ->
 
 def tail_mask(greedy: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """The steps from each episode's last non-greedy step (included) to its end; whole episodes without one."""
-    off = valid & ~greedy
-    n_rows = off.shape[0]
-    last = np.where(off.any(axis=0), n_rows - 1 - off[::-1].argmax(axis=0), -1)
+    n_rows = valid.shape[0]
+    off = valid > greedy  # valid and not greedy
+    last = (off * np.arange(1, n_rows + 1)[:, None]).max(axis=0, initial=0) - 1  # -1: no such step
     return valid & (np.arange(n_rows)[:, None] >= last[None, :])
 
 
