@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from doc_shell import run_command
+
 TESTS = Path(__file__).resolve().parent
 
 
@@ -13,7 +15,10 @@ FOREIGN_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(TES
 
 
 def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_mc", *args], capture_output=True, text=True, timeout=300, env=env)
+    """`python -m sb3_mc ARGS` as a fresh process runs it (see `doc_shell.run_command`: a forked child of a process
+    that has imported torch once, which saves about 2 s a command)."""
+    code, out, err = run_command(["python", "-m", "sb3_mc", *args], env=env)
+    return subprocess.CompletedProcess([sys.executable, "-m", "sb3_mc", *args], code, out, err)
 
 
 def one_error_line(result: subprocess.CompletedProcess) -> str:

@@ -1,5 +1,8 @@
 """Runs the ```bash examples of the docs for tests/test_docs.py, cheaply: one forked process per block.
 
+It also runs the command line for the tests of the `sb3-mc` command (`run_command`): one command in a forked
+child that starts as a fresh `python -m ...` would, with the environment, PYTHONPATH and folder it is given.
+
 Starting `sb3-mc` afresh costs about 2 s of CPU (torch and Stable-Baselines3 are imported each time), and the docs
 hold some forty commands. So a block runs in a child of multiprocessing's fork server, which has imported them
 once, and each of its lines runs there as the venv would run it. Not a child forked from the test process: once
@@ -16,13 +19,17 @@ block's output. Lines may continue with a backslash; `#` starts a comment.
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
 import re
 import runpy
 import shlex
+import subprocess
 import sys
+import tempfile
 import traceback
+from collections.abc import Mapping
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -36,6 +43,18 @@ PRELOAD = [
     "sb3_mc.cli.train",
     "sb3_mc.cli.compare.command",
 ]
+
+
+def _fresh_sys_path() -> list[str]:
+    """The sys.path of a fresh interpreter of this venv, without its first entry and without PYTHONPATH."""
+    env = {name: value for name, value in os.environ.items() if name != "PYTHONPATH"}
+    code = "import json, sys; print(json.dumps(sys.path[1:]))"
+    found = subprocess.run([sys.executable, "-c", code], env=env, cwd="/", capture_output=True, text=True, check=True)
+    return json.loads(found.stdout)
+
+
+# Worked out once per process that imports this module (the test process, and the fork server: PRELOAD).
+FRESH_SYS_PATH = _fresh_sys_path()
 
 
 def commands_of(text: str) -> list[tuple]:
@@ -143,3 +162,49 @@ def run_block(text: str, folder: Path, timeout: float = 600.0) -> tuple[int, str
         child.join()
         return -9, output.read_text() + f"\n(killed after {timeout} s)"
     return child.exitcode, output.read_text()
+
+
+def _command_child(words: list[str], env: dict[str, str], folder: str, out: str, err: str) -> None:
+    for fd, path in ((1, out), (2, err)):
+        os.dup2(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), fd)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
+    sys.stdin = open(os.devnull)
+    code = 1
+    try:
+        os.chdir(folder)
+        os.environ.clear()
+        os.environ.update(env)
+        extra = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+        # as Python starts: the script's folder (`python SCRIPT`) or the current one (`python -m`), PYTHONPATH, the venv
+        first = os.path.dirname(os.path.abspath(words[1])) if words[:1] == ["python"] and words[1] != "-m" else folder
+        sys.path[:] = [first, *extra, *FRESH_SYS_PATH]
+        code = _run(words)
+    except BaseException:
+        traceback.print_exc()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def run_command(
+    words: list[str], env: Mapping[str, str] | None = None, folder: str | None = None, timeout: float = 300.0
+) -> tuple[int, str, str]:
+    """Run one command line (`python -m MODULE ...`, `sb3-mc ...`) in a child of the fork server, as a fresh
+    process started with `env` (default: this one's) in `folder` (default: the current one) would run it:
+    (exit code, stdout, stderr)."""
+    folder = folder or os.getcwd()
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(PRELOAD)  # heeded when this process starts its fork server
+    with tempfile.TemporaryDirectory() as scratch:
+        out, err = os.path.join(scratch, "stdout"), os.path.join(scratch, "stderr")
+        child = context.Process(
+            target=_command_child, args=(list(words), dict(os.environ if env is None else env), folder, out, err)
+        )
+        child.start()
+        child.join(timeout)
+        if child.is_alive():
+            child.kill()
+            child.join()
+        with open(out) as stdout, open(err) as stderr:
+            return child.exitcode, stdout.read(), stderr.read()

@@ -11,6 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 import yaml
+from doc_shell import run_command
 
 import envs  # noqa: F401  (registers the grid worlds)
 from sb3_mc import MonteCarloControl
@@ -26,8 +27,10 @@ RUN = Path("mc") / "GridWorld4x3-v0_1"
 
 
 def zoo(*args: str, script: tuple[str, ...] = ("-m", "sb3_mc.zoo")) -> subprocess.CompletedProcess:
-    """Run an RL Zoo command through the project's entry point; fail with its output if it fails."""
-    result = subprocess.run([sys.executable, *script, *args], capture_output=True, text=True, timeout=120, cwd=REPO)
+    """Run an RL Zoo command through the project's entry point, as a fresh `python` in the repository would (see
+    `doc_shell.run_command`); fail with its output if it fails."""
+    code, out, err = run_command(["python", *script, *args], folder=str(REPO), timeout=120)
+    result = subprocess.CompletedProcess([sys.executable, *script, *args], code, out, err)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
 

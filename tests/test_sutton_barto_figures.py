@@ -9,12 +9,12 @@ were off from 1 by more than 0.01 in every run of every seed.
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from doc_shell import run_command
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 from test_off_policy_prediction import EpisodeRecorder, padded
@@ -200,13 +200,10 @@ def test_each_figure_is_drawn(tmp_path, numbers_5_1, numbers_5_2, numbers_5_3, n
 
 def test_a_script_runs_as_a_file_and_writes_to_the_folder_given(tmp_path):
     script = ROOT / "examples" / "sutton_barto" / "figure_5_4.py"
-    result = subprocess.run(
-        [sys.executable, str(script), str(tmp_path / "out"), "--episodes", "20000"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=tmp_path,
+    # as `python SCRIPT ...` in tmp_path (a forked child that starts as that process would: see doc_shell.py)
+    code, out, err = run_command(
+        ["python", str(script), str(tmp_path / "out"), "--episodes", "20000"], folder=str(tmp_path)
     )
-    assert result.returncode == 0, result.stderr
-    assert "ordinary estimates after 20,000 episodes" in result.stdout
+    assert code == 0, err
+    assert "ordinary estimates after 20,000 episodes" in out
     assert (tmp_path / "out" / "figure_5_4.png").is_file()
