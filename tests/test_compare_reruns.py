@@ -24,7 +24,7 @@ from sb3_mc.cli.shared import CliError
 # mc on the 4x3 world, 200 steps, a checkpoint every 100: 2 rows per run, well under a second each
 TINY = ["--env", ENV, "--algos", "mc", "--timesteps", "200", "--eval-every", "100", "--eval-episodes", "2"]
 SERIAL = [*TINY, "--workers", "1"]
-OUT_NAMES = ["curves.png", "runs.csv", "settings.json", "summary.md"]
+OUT_NAMES = ["curves.png", "profiles.png", "runs.csv", "settings.json", "summary.md"]
 # Long enough to take minutes on two workers: mc's runs finish within seconds, ppo's take much longer.
 LONG = ["--env", ENV, "--algos", "mc", "ppo", "--seeds", "3", "--timesteps", "60000", "--eval-every", "20000"]
 EXIT_WITHIN_S = 8.0
@@ -65,7 +65,8 @@ def earlier(tmp_path) -> Path:
 # ------------------------------------------------------------------------------------- non-empty --out
 def test_a_rerun_into_a_non_empty_out_is_refused_and_changes_nothing(earlier, counted_runs, capsys):
     before = snapshot(earlier)
-    with pytest.raises(CliError, match=r"already holds curves.png, runs.csv, settings.json, summary.md: add --resume"):
+    held = "curves.png, profiles.png, runs.csv, settings.json and 1 more"
+    with pytest.raises(CliError, match=rf"already holds {held}: add --resume"):
         compare(earlier, *SERIAL, "--seeds", "1")
     assert snapshot(earlier) == before and counted_runs == []
     capsys.readouterr()

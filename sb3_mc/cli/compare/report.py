@@ -1,4 +1,4 @@
-"""The outputs of a comparison: `runs.csv` (tidy rows), `curves.png` and `summary.md`."""
+"""The outputs of a comparison: `runs.csv` (tidy rows), `curves.png`, `profiles.png` and `summary.md`."""
 
 from __future__ import annotations
 
@@ -7,18 +7,20 @@ import json
 import math
 import os
 import statistics
-import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sb3_mc.cli.compare import statistics as seed_stats
 from sb3_mc.cli.compare.runs import COLUMNS, RunResult
 from sb3_mc.common.atomic import atomic_path, open_atomic, write_text
 
 __all__ = [
+    "PROFILES_FILE",
     "SETTINGS_FILE",
     "CsvWriter",
     "Settings",
@@ -27,6 +29,7 @@ __all__ = [
     "read_rows",
     "read_settings",
     "save_curves",
+    "save_profiles",
     "settings_differences",
     "settings_record",
     "summary_markdown",
@@ -38,6 +41,7 @@ OPTIMAL_TOL = 1e-9  # a value gap below this counts as zero
 _INT_COLUMNS = {"seed", "timesteps"}
 _STR_COLUMNS = {"algo"}
 SETTINGS_FILE = "settings.json"  # what runs.csv was made with, for --resume
+PROFILES_FILE = "profiles.png"  # written beside curves.png
 SETTINGS_FORMAT = 1
 _COMPARED = ("env_id", "env_kwargs", "timesteps", "eval_every", "eval_episodes", "gamma")
 
@@ -231,7 +235,11 @@ def _runs(rows: Iterable[dict[str, Any]], algo: str) -> dict[int, list[dict[str,
 
 @dataclass
 class AlgoStats:
-    """What the summary says about one algorithm (medians over the seeds that got there)."""
+    """What the summary says about one algorithm (medians over the seeds that got there), and each run's figures.
+
+    Per run, in seed order: the first checkpoint where the policy was optimal (`optimal_steps`, inf if it never
+    was) and the checkpoint before it (`before_optimal_steps`, 0 for the first), the same in training seconds.
+    """
 
     algo: str
     runs: int
@@ -244,17 +252,36 @@ class AlgoStats:
     final_fractions: list[float] = field(default_factory=list)
     final_returns: list[float] = field(default_factory=list)
     seconds: list[float] = field(default_factory=list)
+    optimal_steps: list[float] = field(default_factory=list)
+    before_optimal_steps: list[float] = field(default_factory=list)
+    optimal_seconds: list[float] = field(default_factory=list)
+    before_optimal_seconds: list[float] = field(default_factory=list)
+
+
+def _is_optimal(row: dict[str, Any]) -> bool:
+    return bool(row["optimal_action_fraction"] >= 1.0 - 1e-12)
 
 
 def algo_stats(rows: Sequence[dict[str, Any]], algo: str) -> AlgoStats:
     runs = _runs(rows, algo)
     stats = AlgoStats(algo, runs=len(runs))
     steps, seconds, zero_steps = [], [], []
-    for run in runs.values():
-        first = next((r for r in run if r["optimal_action_fraction"] >= 1.0 - 1e-12), None)
-        if first is not None:
+    for seed in sorted(runs):
+        run = runs[seed]
+        index = next((i for i, r in enumerate(run) if _is_optimal(r)), None)
+        if index is not None:
+            first, before = run[index], (run[index - 1] if index > 0 else None)
             steps.append(first["timesteps"])
             seconds.append(first["wall_time_s"])
+            stats.optimal_steps.append(float(first["timesteps"]))
+            stats.optimal_seconds.append(float(first["wall_time_s"]))
+            stats.before_optimal_steps.append(float(before["timesteps"]) if before else 0.0)
+            stats.before_optimal_seconds.append(float(before["wall_time_s"]) if before else 0.0)
+        else:
+            stats.optimal_steps.append(math.inf)
+            stats.optimal_seconds.append(math.inf)
+            stats.before_optimal_steps.append(math.inf)
+            stats.before_optimal_seconds.append(math.inf)
         zero = next((r for r in run if value_gap(r) <= OPTIMAL_TOL), None)
         if zero is not None:
             zero_steps.append(zero["timesteps"])
@@ -286,23 +313,28 @@ def _curve_arrays(
     return steps, wall, values
 
 
-def _band(axis: Any, x: np.ndarray, values: np.ndarray, colour: str, label: str) -> None:
-    """Mean over seeds (rows of `values`) as a line, min-max as a band."""
-    with warnings.catch_warnings():  # a checkpoint where no seed has a finite value is a gap in the line
-        warnings.simplefilter("ignore", RuntimeWarning)
-        mean = np.nanmean(values, axis=0)
-        low, high = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
-    axis.plot(x, mean, color=colour, marker="o", markersize=3, linewidth=1.6, label=label)
+def _style(index: int) -> dict[str, Any]:
+    """The colour and line style of the index-th algorithm: matplotlib's ten colours, then dashed, dotted, ..."""
+    return {"color": f"C{index % 10}", "linestyle": ("-", "--", ":", "-.")[index // 10 % 4]}
+
+
+def _band(axis: Any, x: np.ndarray, values: np.ndarray, style: dict[str, Any], label: str) -> None:
+    """IQM over seeds (rows of `values`) as a line, its 95% bootstrap interval as a band."""
+    line, low, high = seed_stats.curve_bands(values)
+    axis.plot(x, line, marker="o", markersize=3, linewidth=1.6, label=label, **style)
     if values.shape[0] > 1:
-        axis.fill_between(x, low, high, color=colour, alpha=0.2, linewidth=0)
+        axis.fill_between(x, low, high, color=style["color"], alpha=0.2, linewidth=0)
 
 
 def save_curves(
     rows: Sequence[dict[str, Any]], algos: Sequence[str], path: str | os.PathLike, title: str, has_model: bool
 ) -> Path:
     """Value gap to the optimum (or the eval return, for envs without a model) against env steps and against
-    wall time (log scale), and for envs with a model the optimal-action share against env steps: the mean
-    over seeds as a line, the min-max over seeds as a band, one colour per algorithm."""
+    wall time (log scale), and for envs with a model the optimal-action share against env steps: the IQM over
+    seeds as a line, its 95% bootstrap interval (seeds resampled) as a band, one colour per algorithm.
+
+    Also writes `profiles.png` beside it (`save_profiles`).
+    """
     from matplotlib.figure import Figure
 
     def clipped_gap(row: dict[str, Any]) -> float:
@@ -320,17 +352,17 @@ def save_curves(
         runs = _runs(rows, algo)
         if not runs:
             continue
-        colour = f"C{index}"
+        style = _style(index)
         label = f"{algo} ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
         steps, wall, values = _curve_arrays(runs, metric)
         walls.append(wall)
         if values.size and np.isfinite(values).any():
             highest = max(highest, float(np.nanmax(values)))
-        _band(axes[0], steps, values, colour, label)
-        _band(axes[1], wall, values, colour, label)
+        _band(axes[0], steps, values, style, label)
+        _band(axes[1], wall, values, style, label)
         if has_model:
             _, _, fractions = _curve_arrays(runs, lambda r: float(r["optimal_action_fraction"]))
-            _band(axes[2], steps, fractions, colour, label)
+            _band(axes[2], steps, fractions, style, label)
     axes[0].set_xlabel("env steps")
     axes[0].set_ylabel(ylabel)
     axes[1].set_xlabel("training wall time (s, log scale; checkpoint evaluation excluded)")
@@ -347,9 +379,78 @@ def save_curves(
     for axis in axes:
         axis.grid(True, alpha=0.3)
     axes[0].legend(loc="best")
-    figure.suptitle(f"{title}  (line: mean over seeds, band: min-max)")
+    figure.suptitle(f"{title}  (line: IQM over seeds, band: its 95% bootstrap interval)")
     path = Path(path)
     with atomic_path(path) as temporary:  # a failed or interrupted save leaves the previous picture whole
+        figure.savefig(temporary, dpi=110, format="png")
+    save_profiles(rows, algos, path.with_name(PROFILES_FILE), title, has_model)
+    return path
+
+
+def _final_gap(gap: float) -> float:
+    """A final value gap for the statistics: one below OPTIMAL_TOL (or a -1e-16 rounding error) is 0."""
+    return 0.0 if gap <= OPTIMAL_TOL else gap
+
+
+def _grid(values: Sequence[np.ndarray], low: float | None = None, high: float | None = None) -> np.ndarray:
+    """Thresholds for a profile: 201 evenly spaced over the finite values' range with a margin (or from `low`
+    to `high` where given), and the values themselves, where the profile steps."""
+    finite = np.concatenate([v[np.isfinite(v)] for v in values]) if values else np.array([])
+    start = low if low is not None else (float(finite.min()) if finite.size else 0.0)
+    stop = high if high is not None else (float(finite.max()) if finite.size else 1.0)
+    margin = 0.05 * (stop - start) if stop > start else 0.05 * max(abs(start), 1.0)
+    start -= margin if low is None else 0.0
+    stop += margin if high is None else 0.0
+    return np.unique(np.concatenate([np.linspace(start, stop, 201), finite]))
+
+
+def save_profiles(
+    rows: Sequence[dict[str, Any]], algos: Sequence[str], path: str | os.PathLike, title: str, has_model: bool
+) -> Path:
+    """profiles.png: performance profiles of the runs' final figures, one line per algorithm with its 95%
+    bootstrap band: the share of runs whose final eval return is above tau, and for envs with a model the
+    share whose final value gap is at most tau and the share that have reached the optimal policy by tau steps.
+    """
+    from matplotlib.figure import Figure
+
+    every = [(index, algo_stats(rows, algo)) for index, algo in enumerate(algos)]
+    every = [(index, stats) for index, stats in every if stats.runs]
+    panels: list[tuple[str, str, bool, Callable[[AlgoStats], list[float]], dict[str, Any]]] = [
+        ("final eval return  tau", "share of runs with final return > tau", True, lambda s: s.final_returns, {})
+    ]
+    if has_model:
+        budget = max((float(row["timesteps"]) for row in rows), default=1.0)
+        panels += [
+            ("final value gap  tau  (symlog)", "share of runs with final value gap <= tau", False,
+             lambda s: [_final_gap(g) for g in s.final_gaps], {"low": 0.0}),
+            ("env steps  tau", "share of runs with the optimal policy by tau steps", False,
+             lambda s: s.optimal_steps, {"low": 0.0, "high": budget}),
+        ]  # fmt: skip
+    figure = Figure(figsize=(6 * len(panels), 4.8), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(1, len(panels)))
+    for axis, (xlabel, ylabel, higher, scores_of, limits) in zip(axes, panels, strict=True):
+        scores = {index: np.asarray(scores_of(stats), dtype=float) for index, stats in every}
+        taus = _grid(list(scores.values()), **limits)
+        for index, stats in every:
+            style = _style(index)
+            if np.isnan(scores[index]).all():
+                continue
+            profile, low, high = seed_stats.profile_bands([scores[index]], taus, higher_is_better=higher)
+            label = f"{stats.algo} ({stats.runs} run{'s' if stats.runs != 1 else ''})"
+            axis.plot(taus, profile, drawstyle="steps-post", linewidth=1.6, label=label, **style)
+            if stats.runs > 1:
+                axis.fill_between(taus, low, high, step="post", color=style["color"], alpha=0.2, linewidth=0)
+        axis.set_xlabel(xlabel)
+        axis.set_ylabel(ylabel)
+        axis.set_ylim(-0.03, 1.03)
+        axis.grid(True, alpha=0.3)
+    if has_model:
+        axes[1].set_xscale("symlog", linthresh=1e-3)
+        axes[1].set_xlim(left=0.0)
+    axes[0].legend(loc="best")
+    figure.suptitle(f"{title}  performance profiles (band: 95% bootstrap interval, runs resampled)")
+    path = Path(path)
+    with atomic_path(path) as temporary:
         figure.savefig(temporary, dpi=110, format="png")
     return path
 
@@ -408,6 +509,174 @@ def _mean_sd(values: list[float]) -> str:
     return f"{_num(statistics.fmean(finite))} ± {_num(statistics.stdev(finite))}"
 
 
+def _interval(values: Sequence[float], statistic: str, digits: Callable[[float], str]) -> str:
+    """The IQM (or the mean) of the values that are not NaN as "x [low, high]"; "n/a" without any."""
+    finite = [v for v in values if not math.isnan(v)]
+    if not finite:
+        return "n/a"
+    get = seed_stats.iqm_interval if statistic == "iqm" else seed_stats.mean_interval
+    interval = get([finite])
+    return f"{digits(interval.estimate)} [{digits(interval.low)}, {digits(interval.high)}]"
+
+
+def _improvement(x: Sequence[float], y: Sequence[float], higher_is_better: bool) -> str:
+    """P(X > Y) as "p [low, high]"; "n/a" if either has no value."""
+    a, b = [v for v in x if not math.isnan(v)], [v for v in y if not math.isnan(v)]
+    if not a or not b:
+        return "n/a"
+    interval = seed_stats.improvement_interval([a], [b], higher_is_better=higher_is_better)
+    return f"{interval.estimate:.2f} [{interval.low:.2f}, {interval.high:.2f}]"
+
+
+def _reached(values: Sequence[float]) -> list[float]:
+    return [v for v in values if math.isfinite(v)]
+
+
+def _between(lower: Sequence[float], upper: Sequence[float], digits: Callable[[float], str]) -> str:
+    """The IQM of the checkpoints before the first optimal ones and of those, as "a - b" (IQM is monotone)."""
+    if not _reached(upper):
+        return "n/a"
+    return f"{digits(seed_stats.iqm(_reached(lower)))} - {digits(seed_stats.iqm(_reached(upper)))}"
+
+
+def _checkpoint_bounds(settings: Settings, every: list[AlgoStats]) -> list[str]:
+    """The paragraph that says how the checkpoint spacing bounds the steps and seconds to the optimal policy."""
+    parts = []
+    for stats in every:
+        if not stats.reached:
+            continue
+        low_steps = statistics.median(_reached(stats.before_optimal_steps))
+        low_seconds = statistics.median(_reached(stats.before_optimal_seconds))
+        parts.append(
+            f"{stats.algo} between {_count(low_steps)} and {_count(stats.steps_to_optimal)} steps "
+            f"({_num(low_seconds, 1)} and {_num(stats.seconds_to_optimal, 1)} s)"
+        )
+    if not parts:
+        return []
+    return [
+        f"*Bounded by the checkpoints* (every {settings.eval_every:,} env steps): a run is seen optimal only at "
+        "a checkpoint, so its steps and seconds to the optimal policy are those of its first optimal checkpoint, "
+        "and it became optimal after the checkpoint before. The median run became optimal: " + "; ".join(parts) + ".",
+        "",
+    ]
+
+
+def _over_seeds(settings: Settings, every: list[AlgoStats], has_model: bool) -> list[str]:
+    """The section of summary.md with the IQM, the mean and the probability of improvement, and what they mean."""
+    finished = [stats for stats in every if stats.runs]
+    if not finished:
+        return []
+    ret = partial(_num, digits=4)
+    secs = partial(_num, digits=1)
+    lines = ["## Over the seeds: IQM, mean and 95% bootstrap intervals", ""]
+    if has_model:
+        lines += [
+            "| algo | runs | final eval return, IQM [95% CI] | final eval return, mean [95% CI] "
+            "| final value gap, IQM [95% CI] | final value gap, mean [95% CI] |",
+            "|---|---|---|---|---|---|",
+        ]
+        for stats in finished:
+            gaps = [_final_gap(g) for g in stats.final_gaps]
+            lines.append(
+                f"| {stats.algo} | {stats.runs} | {_interval(stats.final_returns, 'iqm', ret)} "
+                f"| {_interval(stats.final_returns, 'mean', ret)} | {_interval(gaps, 'iqm', ret)} "
+                f"| {_interval(gaps, 'mean', ret)} |"
+            )
+        lines += [
+            "",
+            "| algo | optimal policy reached | steps to it, IQM [95% CI] | steps to it, mean [95% CI] "
+            "| seconds to it, IQM [95% CI] | seconds to it, mean [95% CI] | IQM between checkpoints: steps; seconds |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for stats in finished:
+            steps, seconds = _reached(stats.optimal_steps), _reached(stats.optimal_seconds)
+            bound = (
+                f"{_between(stats.before_optimal_steps, stats.optimal_steps, _count)}; "
+                f"{_between(stats.before_optimal_seconds, stats.optimal_seconds, secs)}"
+            )
+            lines.append(
+                f"| {stats.algo} | {stats.reached}/{stats.runs} | {_interval(steps, 'iqm', _count)} "
+                f"| {_interval(steps, 'mean', _count)} | {_interval(seconds, 'iqm', secs)} "
+                f"| {_interval(seconds, 'mean', secs)} | {bound if steps else 'n/a'} |"
+            )
+    else:
+        lines += ["| algo | runs | final eval return, IQM [95% CI] | final eval return, mean [95% CI] |"]
+        lines += ["|---|---|---|---|"]
+        for stats in finished:
+            lines.append(
+                f"| {stats.algo} | {stats.runs} | {_interval(stats.final_returns, 'iqm', ret)} "
+                f"| {_interval(stats.final_returns, 'mean', ret)} |"
+            )
+    lines.append("")
+    lines += _improvements(settings, every, has_model)
+    lines += _meanings(settings, has_model, _reference(settings.algos))
+    return lines
+
+
+def _reference(algos: Sequence[str]) -> str:
+    """The algorithm the probability of improvement is of: mc if it is compared, else the first one."""
+    return "mc" if "mc" in algos else algos[0]
+
+
+def _improvements(settings: Settings, every: list[AlgoStats], has_model: bool) -> list[str]:
+    """The table of P(reference > X) for every other algorithm that finished a run."""
+    reference = _reference(settings.algos)
+    mine = next(stats for stats in every if stats.algo == reference)
+    others = [stats for stats in every if stats.algo != reference and stats.runs]
+    if not others:
+        return []
+    if not mine.runs:
+        return [f"No probability of improvement: {reference} has no finished run.", ""]
+    columns = ["final eval return"]
+    if has_model:
+        columns += ["final value gap", "steps to optimal policy", "seconds to optimal policy"]
+    lines = [
+        f"| P({reference} > X) [95% CI] | " + " | ".join(columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for other in others:
+        cells = [_improvement(mine.final_returns, other.final_returns, True)]
+        if has_model:
+            gaps, other_gaps = [_final_gap(g) for g in mine.final_gaps], [_final_gap(g) for g in other.final_gaps]
+            cells += [
+                _improvement(gaps, other_gaps, False),
+                _improvement(mine.optimal_steps, other.optimal_steps, False),
+                _improvement(mine.optimal_seconds, other.optimal_seconds, False),
+            ]
+        lines.append(f"| {other.algo} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _meanings(settings: Settings, has_model: bool, reference: str) -> list[str]:
+    """One line per statistic of the section: what it is."""
+    lines = [
+        "- *IQM*: the interquartile mean, the mean of the middle 50% of the runs' values (sorted; a value that "
+        "straddles the 25% or the 75% point counts in part): unlike the mean, one odd seed barely moves it.",
+        "- *mean*: the average over the runs.",
+        f"- *[95% CI]*: the percentile bootstrap interval, runs resampled with replacement "
+        f"{seed_stats.N_RESAMPLES:,} times within each env (stratified: one env, so one stratum) by a generator "
+        "seeded 0, so the same rows give the same interval; over a handful of seeds it is too narrow rather than "
+        "too wide.",
+        f"- *P({reference} > X)*: the probability of improvement, the chance that a random run of {reference} does "
+        "better than a random run of X (Mann-Whitney U / (n m), ties count 1/2): 0.5 is no difference, 1 means "
+        f"every run of {reference} beats every run of X; its interval resamples both algorithms' runs.",
+    ]
+    if has_model:
+        lines += [
+            "- *Lower is better* for the value gap and the steps and seconds to the optimal policy: there P("
+            f"{reference} > X) is the chance that {reference}'s figure is the smaller one.",
+            "- *Steps and seconds to the optimal policy*: the IQM and the mean are over the runs that reached it "
+            "(counted in 'optimal policy reached'; the others are left out, not censored at the budget); in the "
+            "probability of improvement a run that never reached it does worse than any that did, and ties with "
+            "another that never did.",
+            f"- *IQM between checkpoints*: runs are scored every {settings.eval_every:,} env steps, so a run's "
+            "figure is that of its first optimal checkpoint, an upper bound; the IQM of the checkpoints just "
+            "before is the lower bound.",
+            "- *Final value gap*: below 1e-9 counts as 0 (runs that end optimal tie).",
+        ]
+    return [*lines, ""]
+
+
 def _yaml(config: dict[str, Any]) -> str:
     try:
         import yaml
@@ -440,8 +709,9 @@ def summary_markdown(
     else:
         header = "| algo | runs finished | final eval return, mean ± sd over seeds | training seconds (median) |"
         lines += [header, "|---|---|---|---|"]
-    for algo in settings.algos:
-        stats = algo_stats(rows, algo)
+    every = [algo_stats(rows, algo) for algo in settings.algos]
+    for stats in every:
+        algo = stats.algo
         seconds = _num(statistics.median(stats.seconds), 1) if stats.seconds else "n/a"
         if has_model:
             lines.append(
@@ -461,6 +731,7 @@ def summary_markdown(
             "Medians are over the seeds that got there. Final values are at the last checkpoint; seconds are "
             "training time without checkpoint evaluation.",
             "",
+            *_checkpoint_bounds(settings, every),
         ]
     else:
         lines += [
@@ -468,6 +739,7 @@ def summary_markdown(
             "greedy policy's mean return over the evaluation episodes.",
             "",
         ]
+    lines += _over_seeds(settings, every, has_model)
     lines += ["## Settings", ""]
     kwargs = settings.env_kwargs or {}
     lines.append(f"- env: `{settings.env_id}`" + (f", kwargs `{kwargs}`" if kwargs else ""))
