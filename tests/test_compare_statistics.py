@@ -99,6 +99,10 @@ def test_performance_profile_at_given_taus():
     profile, low, high = st.profile_bands([[2.0, 2.0, 2.0]], [1.0, 2.0, 3.0])
     for array in (profile, low, high):  # equal runs: the band is the profile itself
         np.testing.assert_array_equal(array, [1.0, 0.0, 0.0])
+    # two strata: above tau = 1 there are always the 2 runs of the second, never one of the first: 2 of 6
+    profile, low, high = st.profile_bands([[0.1, 0.5, 0.5, 0.9], [2.0, 3.0]], [1.0, 2.5])
+    assert profile[0] == low[0] == high[0] == pytest.approx(2 / 6)
+    assert (profile[1], low[1], high[1]) == pytest.approx((1 / 6, 0.0, 2 / 6))  # no, one or two 3s of the second
 
 
 def test_curve_bands_resample_whole_seeds():
@@ -162,9 +166,9 @@ def test_summary_of_hand_made_runs_has_the_hand_computed_statistics():
     assert "| mc | 2 | 0.7000 [0.6000, 0.8000] | 0.7000 [0.6000, 0.8000] | 0.0000 [0.0000, 0.0000] " in text
     assert "| a2c | 2 | 0.8000 [0.7000, 0.9000] | 0.8000 [0.7000, 0.9000] | 0.2500 [0.0000, 0.5000] " in text
     # steps to the optimal policy over the runs that reached it; between: the checkpoints before (100, 200; 0)
-    mc = "| mc | 2/2 | 250 [200, 300] | 250 [200, 300] | 0.3 [0.2, 0.4] | 0.3 [0.2, 0.4] | 150 - 250; 0.2 - 0.3 |"
-    a2c = "| a2c | 1/2 | 100 [100, 100] | 100 [100, 100] | 1.0 [1.0, 1.0] | 1.0 [1.0, 1.0] | 0 - 100; 0.0 - 1.0 |"
-    assert mc in lines and a2c in lines
+    mc = "| mc | 2/2 | 250 [200, 300] | 250 [200, 300] | 0.30 [0.20, 0.40] | 0.30 [0.20, 0.40] "
+    a2c = "| a2c | 1/2 | 100 [100, 100] | 100 [100, 100] | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] "
+    assert mc + "| 150 - 250; 0.20 - 0.30 |" in lines and a2c + "| 0 - 100; 0.00 - 1.00 |" in lines
     # P(mc > a2c): returns (0.8, 0.6) vs (0.7, 0.9): 1 of 4 pairs; gaps (0, 0) vs (0.5, 0): 1 + 1/2 of 2 pairs;
     # steps (200, 300) vs (never, 100): each mc run beats the one that never got there and loses to 100;
     # seconds (0.2, 0.4) vs (never, 1.0): mc's are smaller in every pair, and in every resample
@@ -172,8 +176,8 @@ def test_summary_of_hand_made_runs_has_the_hand_computed_statistics():
     assert header + "| seconds to optimal policy |" in lines
     assert "| a2c | 0.25 [0.00, 1.00] | 0.75 [0.50, 1.00] | 0.50 [0.00, 1.00] | 1.00 [1.00, 1.00] |" in lines
     assert (
-        "The median run became optimal: mc between 150 and 250 steps (0.2 and 0.3 s); "
-        "a2c between 0 and 100 steps (0.0 and 1.0 s)." in text
+        "The median run became optimal: mc between 150 and 250 steps (0.20 and 0.30 s); "
+        "a2c between 0 and 100 steps (0.00 and 1.00 s)." in text
     )
     assert "*Bounded by the checkpoints* (every 100 env steps)" in text
     for meaning in ("- *IQM*:", "- *mean*:", "- *[95% CI]*:", "- *P(mc > X)*:", "- *Lower is better*", "- *Steps and"):

@@ -549,7 +549,7 @@ def _checkpoint_bounds(settings: Settings, every: list[AlgoStats]) -> list[str]:
         low_seconds = statistics.median(_reached(stats.before_optimal_seconds))
         parts.append(
             f"{stats.algo} between {_count(low_steps)} and {_count(stats.steps_to_optimal)} steps "
-            f"({_num(low_seconds, 1)} and {_num(stats.seconds_to_optimal, 1)} s)"
+            f"({_num(low_seconds, 2)} and {_num(stats.seconds_to_optimal, 2)} s)"
         )
     if not parts:
         return []
@@ -567,7 +567,7 @@ def _over_seeds(settings: Settings, every: list[AlgoStats], has_model: bool) -> 
     if not finished:
         return []
     ret = partial(_num, digits=4)
-    secs = partial(_num, digits=1)
+    secs = partial(_num, digits=2)  # mc gets there in tenths of a second
     lines = ["## Over the seeds: IQM, mean and 95% bootstrap intervals", ""]
     if has_model:
         lines += [

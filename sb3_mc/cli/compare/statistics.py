@@ -149,11 +149,9 @@ def _profile(samples: np.ndarray, taus: np.ndarray, higher_is_better: bool) -> n
     """(B, T): the profile of each row of samples (B, n) at taus (T,)."""
     if samples.shape[1] == 0:
         return np.full((samples.shape[0], taus.size), np.nan)
-    if higher_is_better:
-        passed = samples[:, :, None] > taus[None, None, :]
-    else:
-        passed = samples[:, :, None] <= taus[None, None, :]
-    return passed.mean(axis=1)
+    at_or_below = np.sum(samples[:, :, None] <= taus[None, None, :], axis=1)
+    n = samples.shape[1]
+    return (n - at_or_below) / n if higher_is_better else at_or_below / n  # as profile_bands counts
 
 
 def _valid(values: ArrayLike) -> np.ndarray:
@@ -292,14 +290,28 @@ def profile_bands(
     :param seed: the Generator's seed
     """
     arrays, grid = _strata(strata), np.asarray(taus, dtype=float)
-    profile = performance_profile(np.concatenate(arrays), grid, higher_is_better)
+    pooled = np.concatenate(arrays)
+    profile = performance_profile(pooled, grid, higher_is_better)
+    # A resample is how often it takes each run: with the runs sorted, the share at or below tau is a cumulative
+    # count read at tau's place, so a chunk costs (runs + taus) per resample, not runs x taus.
+    order = np.argsort(pooled, kind="stable")
+    at_or_below = np.searchsorted(pooled[order], grid, side="right")
+    offsets = np.cumsum([0, *(a.size for a in arrays[:-1])])
+    total = pooled.size
     rng = np.random.default_rng(seed)
-    chunk = max(1, min(n_resamples, _CHUNK_CELLS // max(1, sum(a.size for a in arrays) * max(grid.size, 1))))
+    chunk = max(1, min(n_resamples, _CHUNK_CELLS // max(1, total + grid.size)))
     draws = []
     for start in range(0, n_resamples, chunk):
         size = min(chunk, n_resamples - start)
-        sample = np.concatenate([a[rng.integers(0, a.size, size=(size, a.size))] for a in arrays], axis=1)
-        draws.append(_profile(sample, grid, higher_is_better))
+        picks = np.concatenate(
+            [offset + rng.integers(0, a.size, size=(size, a.size)) for offset, a in zip(offsets, arrays, strict=True)],
+            axis=1,
+        )
+        rows = np.arange(size)[:, None] * total
+        counts = np.bincount((rows + picks).ravel(), minlength=size * total).reshape(size, total)[:, order]
+        cumulative = np.concatenate([np.zeros((size, 1)), np.cumsum(counts, axis=1)], axis=1)
+        count = cumulative[:, at_or_below]
+        draws.append((total - count) / total if higher_is_better else count / total)
     low, high = _percentiles(np.concatenate(draws), confidence)
     return profile, low, high
 
