@@ -118,6 +118,26 @@ class NativeVecEnv(VecEnv):
         """More to say when a copy has no attribute `name` (empty: nothing)."""
         return ""
 
+    # ---------------------------------------------------------------------------- placing copies, at once
+    def placeable_starts(self) -> np.ndarray | None:
+        """The observations a copy can be put in by `place` (a 1-D array), or None if this VecEnv cannot place them."""
+        return None
+
+    def place(self, indices: np.ndarray, starts: np.ndarray) -> VecEnvObs:
+        """Put the copies `indices` in the states `starts` now (each one of `placeable_starts`); all observations.
+
+        For a learner that chooses where its next episodes start: call it between steps, on copies whose episode
+        has just begun. Every start is checked before any copy moves (a ValueError naming the first bad one).
+        """
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        starts = np.asarray(starts).reshape(-1)
+        if indices.size != starts.size:
+            raise ValueError(f"place: {indices.size} copies but {starts.size} starts")
+        checked = [self._check_start(start) for start in starts.tolist()]
+        for i, start in zip(self._indices(indices.tolist()), checked, strict=True):
+            self._place(i, start)
+        return self._observations()
+
     # ---------------------------------------------------------------------------------- seeding and reset
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Reseed the generator at the next `reset()` (as SB3's VecEnvs do); returns the seeds SB3 would give.

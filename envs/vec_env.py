@@ -160,6 +160,22 @@ class GridWorldVecEnv(NativeVecEnv):
     def _observations(self) -> np.ndarray:
         return self._state.copy()
 
+    def placeable_starts(self) -> np.ndarray:
+        """The free, non-terminal cells: where `place` can put a copy (the cells exploring starts start in)."""
+        return self._start_states.copy()
+
+    def place(self, indices: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """`NativeVecEnv.place` for many copies at once: every start checked, then one array write."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        starts = np.asarray(starts).reshape(-1)
+        if indices.size != starts.size:
+            raise ValueError(f"place: {indices.size} copies but {starts.size} starts")
+        if starts.dtype.kind not in "iu" or not np.isin(starts, self._start_states).all():
+            bad = starts[~np.isin(starts, self._start_states)] if starts.dtype.kind in "iu" else starts
+            self.layout.check_start_state(bad[0].item())  # raises, naming it and what is allowed
+        self._state[self._indices(indices.tolist())] = starts
+        return self._state.copy()
+
     def _last_action(self, index: int) -> int | None:
         """Copy `index`'s last action: `flat // 4` of the last step's `action * 4 + k` (k < 4), an array step_wait
         makes anew, so that keeping it costs nothing and a caller reusing its action array cannot change it."""

@@ -56,6 +56,11 @@ class StateIndexer:
         self.n_states = math.prod(sizes)  # Python ints: no int64 overflow for huge spaces
         self._offset = int(self.starts[0]) if self.kind == "discrete" else 0
 
+    @property
+    def offset(self) -> int:
+        """The observation of state index 0 of a Discrete space (its `start`); 0 for the other kinds."""
+        return self._offset
+
     def index_batch(self, obs: Any) -> np.ndarray:
         """State indices of a batch as a VecEnv returns it: the hot path of `learn`, checked cheaply.
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from stable_baselines3.common.policies import BasePolicy
@@ -12,11 +12,16 @@ from stable_baselines3.common.type_aliases import GymEnv
 from envs.checks import check_flag
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.hyperparameters import check_alpha, check_epsilon, check_non_negative
+from sb3_mc.common.hyperparameters import HyperparameterError, check_alpha, check_epsilon, check_non_negative
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
+from sb3_mc.common.user_warnings import warn
+from sb3_mc.mc_control.racing_starts import RacingStarts
 from sb3_mc.mc_control.tabular_policy import TabularPolicy
+
+#: How exploring starts choose where an episode starts (see `start_rule`).
+START_RULES = ("uniform", "racing")
 
 
 class MonteCarloControl(QTableViews, TabularMonteCarlo):
@@ -34,6 +39,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         exploring_starts=True)
     :param gamma: discount factor in (0, 1]
     :param exploring_starts: make the first action of every episode uniformly random
+    :param start_rule: with exploring starts, "uniform" (the textbook's) or "racing": each new episode starts at
+        the pair closest to beating its state's greedy action, in standard errors (`racing_starts`; needs a VecEnv
+        that can place its copies, such as GridWorldVecEnv)
     :param first_visit: average only the return of each state-action pair's first visit per episode (False: every)
     :param alpha: None for (recency-weighted) sample averages, or a constant step size in (0, 1]
     :param recency: with alpha=None, returns weigh tau**recency on the recency clock: an integer 0-20 (0: plain
@@ -69,6 +77,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         env: GymEnv | str | None,
         gamma: float = 1.0,
         exploring_starts: bool = True,
+        start_rule: str = "uniform",
         first_visit: bool = True,
         alpha: float | None = None,
         recency: int | str = "auto",
@@ -91,6 +100,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.epsilon = epsilon
         self.switch_margin = switch_margin
         self.exploring_starts = exploring_starts
+        self.start_rule = start_rule
+        self._racing: RacingStarts | None = None
         super().__init__(
             policy=policy,
             env=env,
@@ -119,6 +130,13 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.alpha = check_alpha(self.alpha)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag(self.exploring_starts, "exploring_starts")
+        if self.start_rule not in START_RULES:
+            allowed = " or ".join(map(repr, START_RULES))
+            raise HyperparameterError(f"start_rule must be {allowed}, got {self.start_rule!r}")
+        if self.start_rule == "racing" and not self.exploring_starts:
+            raise HyperparameterError(
+                "start_rule='racing' chooses where exploring starts start: set exploring_starts=True as well"
+            )
         self._sync_exploration()
 
     def _sync_exploration(self) -> None:
@@ -148,14 +166,57 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         explore = uniform < self.exploration_rate if explore_all else at_start
         if explore_all and self.exploring_starts:
             explore = explore | at_start
-        return np.where(explore, random_actions, actions)
+        actions = np.where(explore, random_actions, actions)
+        if self._racing is not None and at_start.any():
+            actions = self._race(states, at_start, actions)
+        return actions
+
+    def _on_learn_start(self) -> None:
+        """With start_rule="racing", the racing statistics for this env (kept across learn calls), if it can place."""
+        if self.start_rule != "racing":
+            self._racing = None
+            return
+        place = getattr(self.env, "placeable_starts", None)
+        starts = place() if callable(place) else None
+        if starts is None or self.indexer.kind != "discrete":
+            if not getattr(self, "_racing_warned", False):
+                self._racing_warned = True
+                warn(
+                    f"start_rule='racing' needs a VecEnv that can put its copies in chosen states (such as "
+                    f"GridWorldVecEnv); {type(self.env).__name__} cannot, so exploring starts stay uniform"
+                )
+            self._racing = None
+            return
+        states = self.indexer.index_batch(np.asarray(starts))
+        racing = getattr(self, "_racing", None)
+        if racing is None or not np.array_equal(racing.start_states, states) or racing.weights.size != self._q.size:
+            self._racing = RacingStarts(self.n_states, self.n_actions, states)
+
+    def _race(self, states: np.ndarray, at_start: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Put the copies starting an episode where the racing rule says (once past its warm-up); their actions."""
+        racing = self._racing
+        assert racing is not None and self.env is not None  # only called with racing on
+        copies = np.flatnonzero(at_start)
+        if self._episodes_seen >= racing.warm_up:
+            new_states, first = racing.choose(copies.size, self._q, self._greedy, self._rng)
+            env = cast(Any, self.env)  # a NativeVecEnv, which can place its copies (checked by _on_learn_start)
+            self._last_obs = env.place(copies, new_states + self.indexer.offset)
+            states[copies] = new_states
+            actions = actions.copy()
+            actions[copies] = first
+        racing.started(copies, states[copies], actions[copies], self.env.num_envs)
+        return actions
 
     def _train(self, batch: EpisodeBatch) -> None:
         """Evaluate the batch's returns into Q, then make the policy greedy in the states they touched."""
         returns = discounted_returns(batch.rewards, self.gamma)
         keys = batch.states * self.n_actions + batch.actions
         mask = first_visit_mask(keys, batch.valid) if self.first_visit else batch.valid
+        assert self._clock is not None  # made by _setup_common
+        t_ref = self._clock.t_ref
         weight = self._recency_weight([self._w_flat])
+        if self._racing is not None:  # the same weights; the clock may just have rescaled the older ones
+            self._racing.record(keys[mask], returns[mask], weight, (self._clock.t_ref / t_ref) ** self._clock.recency)
         touched = accumulate(self._q_flat, self._w_flat, self._n_flat, keys[mask], returns[mask], self.alpha, weight)
         self._improve(sorted_unique(touched // self.n_actions))
 

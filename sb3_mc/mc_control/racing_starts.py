@@ -1,0 +1,134 @@
+"""Exploring starts that go where the doubt is: the start pair of each new episode chosen by a racing rule.
+
+Uniform exploring starts give every (state, first action) pair the same share of episodes, but the pairs
+whose value is far below their state's greedy action are settled after a few returns, while those close to
+it need many (the number of returns to tell two actions apart grows as (sd / gap)**2). The racing rule
+starts each new episode at the non-greedy pair that is the fewest standard errors below its state's greedy
+action: z = (Q(s, greedy) - Q(s, a)) / sqrt(var(s, a) / n(s, a) + var(s, greedy) / n(s, greedy)), where n
+counts the returns already in and the episodes started there and still running, so that the copies
+starting in one step spread over the closest races. A share of the starts (`UNIFORM_SHARE`) stays uniform,
+so every pair keeps being tried, and the first `WARM_UP_PER_PAIR` episodes per start pair are all uniform:
+early on the greedy policy after the start is still poor and every estimate is far off, and racing then
+would spend the episodes on races that do not matter yet. The variances are those of the plain first-visit
+returns of each pair, weighted as the Q table weighs them (`recency`), and n is the effective number of those
+returns, (sum of weights)**2 / sum of squared weights.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+
+__all__ = ["RacingStarts", "UNIFORM_SHARE", "WARM_UP_PER_PAIR"]
+
+#: The share of starts drawn uniformly among the start pairs even once racing has begun.
+UNIFORM_SHARE = 0.2
+#: Episodes per start pair (start states x actions) before racing begins; until then every start is uniform.
+WARM_UP_PER_PAIR = 150
+
+
+class RacingStarts:
+    """The statistics of the racing rule and the choice of start pairs (see the module docstring).
+
+    :param n_states: the number of state indices
+    :param n_actions: the number of actions
+    :param start_states: the state indices an episode can be started in
+    """
+
+    def __init__(self, n_states: int, n_actions: int, start_states: np.ndarray) -> None:
+        self.n_actions = n_actions
+        self.start_states = np.asarray(start_states, dtype=np.int64)
+        size = n_states * n_actions
+        self.counts = np.zeros(size)  # returns seen
+        self.weights = np.zeros(size)  # their total weight, their squared weights, weighted sums and squares
+        self.squared_weights = np.zeros(size)
+        self.weighted_sums = np.zeros(size)
+        self.weighted_squares = np.zeros(size)
+        self.in_flight = np.zeros(size)
+        self.running = np.zeros(0, dtype=np.int64)  # the start pair of each copy's running episode (-1: none)
+        self._states = np.repeat(self.start_states, n_actions)
+        self._actions = np.tile(np.arange(n_actions), self.start_states.size)
+        self._pairs = self._states * n_actions + self._actions
+
+    @property
+    def warm_up(self) -> int:
+        """Episodes seen before racing begins."""
+        return WARM_UP_PER_PAIR * int(self._pairs.size)
+
+    def record(self, keys: np.ndarray, returns: np.ndarray, weight: float = 1.0, rescale: float = 1.0) -> None:
+        """Add the first-visit returns of a batch (`keys`: state * n_actions + action), each of weight `weight`.
+
+        The weights are those of the Q table's averages (`RecencyClock`); `rescale` is the factor by which the
+        clock has just divided the older weights (1: it has not).
+        """
+        if rescale != 1.0:
+            self.weights /= rescale
+            self.weighted_sums /= rescale
+            self.weighted_squares /= rescale
+            self.squared_weights /= rescale * rescale
+        size = self.weights.size
+        counts = np.bincount(keys, minlength=size)
+        self.counts += counts
+        self.weights += weight * counts
+        self.squared_weights += weight * weight * counts
+        self.weighted_sums += weight * np.bincount(keys, weights=returns, minlength=size)
+        self.weighted_squares += weight * np.bincount(keys, weights=returns * returns, minlength=size)
+
+    def started(self, copies: np.ndarray, states: np.ndarray, actions: np.ndarray, n_envs: int) -> None:
+        """The episodes of `copies` begin with these pairs: the pairs their previous episodes began with are done."""
+        if self.running.size != n_envs:
+            self.running = np.full(n_envs, -1, dtype=np.int64)
+        previous = self.running[copies]
+        previous = previous[previous >= 0]
+        if previous.size:
+            np.subtract.at(self.in_flight, previous, 1.0)
+            np.maximum(self.in_flight, 0.0, out=self.in_flight)
+        pairs = states * self.n_actions + actions
+        np.add.at(self.in_flight, pairs, 1.0)
+        self.running[copies] = pairs
+
+    def choose(
+        self, count: int, q: np.ndarray, greedy: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Start states and first actions of `count` new episodes, from Q (states x actions) and the greedy actions."""
+        w = self.weights
+        seen = self.counts >= 2
+        means = np.divide(self.weighted_sums, w, out=np.zeros_like(w), where=w > 0)
+        variances = np.divide(self.weighted_squares, w, out=np.zeros_like(w), where=w > 0) - means**2
+        prior = float(variances[seen].max()) if seen.any() else 1.0  # pairs with fewer than 2 returns
+        variances = np.where(seen, np.maximum(variances, 1e-12), max(prior, 1e-12))
+        # the effective number of returns of a weighted average, (sum w)**2 / sum w**2, and the starts in flight
+        returns_in = np.divide(w * w, self.squared_weights, out=np.zeros_like(w), where=self.squared_weights > 0)
+        effective = np.maximum(returns_in + self.in_flight, 1.0)
+        flat_q = q.reshape(-1)
+        greedy_pairs = self._states * self.n_actions + greedy[self._states]
+        pairs = self._pairs
+        gap = flat_q[greedy_pairs] - flat_q[pairs]
+        greedy_part = variances[greedy_pairs] / effective[greedy_pairs]
+        var, n = variances[pairs], effective[pairs]
+        z = gap / np.sqrt(var / n + greedy_part)
+        races = np.flatnonzero(pairs != greedy_pairs)  # the greedy pair itself is no race
+        picked = rng.integers(0, pairs.size, count)  # the uniform share keeps these
+        racing = np.flatnonzero(rng.random(count) >= UNIFORM_SHARE)
+        if races.size and racing.size:
+            picked[racing] = self._allot(racing.size, races, z, gap, var, n, greedy_part)
+        return self._states[picked], self._actions[picked]
+
+    @staticmethod
+    def _allot(
+        count: int, races: np.ndarray, z: np.ndarray, gap: np.ndarray, var: np.ndarray, n: np.ndarray, rest: np.ndarray
+    ) -> np.ndarray:
+        """One start after the other at the race of lowest z, each start counted in flight before the next."""
+        if races.size > count:  # only the `count` lowest can be reached
+            races = races[np.argpartition(z[races], count - 1)[:count]]
+        heap = [(float(z[i]), int(i)) for i in races]
+        heapq.heapify(heap)
+        extra = dict.fromkeys(races.tolist(), 0)
+        out = np.empty(count, dtype=np.int64)
+        for k in range(count):
+            _, i = heapq.heappop(heap)
+            out[k] = i
+            extra[i] += 1
+            heapq.heappush(heap, (float(gap[i] / np.sqrt(var[i] / (n[i] + extra[i]) + rest[i])), i))
+        return out

@@ -1,0 +1,105 @@
+"""MonteCarloControl's racing exploring starts (start_rule="racing") and GridWorldVecEnv.place."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mc_control_helpers import FREE_4X3
+
+from envs import GridWorldVecEnv
+from sb3_mc import MonteCarloControl
+from sb3_mc.common.hyperparameters import HyperparameterError
+from sb3_mc.mc_control.racing_starts import UNIFORM_SHARE, WARM_UP_PER_PAIR, RacingStarts
+
+GAMMA = 0.999
+UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
+
+
+def model(rule: str, n_envs: int = 64, seed: int = 0, **kwargs) -> MonteCarloControl:
+    env = GridWorldVecEnv(n_envs, seed=seed, exploring_starts=True)
+    return MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule, **kwargs)
+
+
+def test_place_moves_the_copies_and_refuses_a_cell_that_is_not_a_start_before_moving_any():
+    env = GridWorldVecEnv(4, seed=0, exploring_starts=True)
+    env.reset()
+    np.testing.assert_array_equal(env.placeable_starts(), FREE_4X3)
+    observations = env.place(np.array([0, 2]), np.array([0, 11]))
+    assert observations[0] == 0 and observations[2] == 11
+    before = env.get_attr("s")
+    with pytest.raises(ValueError, match=r"start state 3 is not a free, non-terminal cell index; allowed: \[0, 1"):
+        env.place(np.array([1, 3]), np.array([4, 3]))  # 3 is a terminal: copy 1 is not moved either
+    assert env.get_attr("s") == before
+    with pytest.raises(ValueError, match="place: 2 copies but 1 starts"):
+        env.place(np.array([1, 3]), np.array([4]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"start_rule": "adaptive"}, r"start_rule must be 'uniform' or 'racing', got 'adaptive'"),
+        ({"start_rule": "racing", "exploring_starts": False}, r"start_rule='racing' chooses where exploring starts"),
+    ],
+)
+def test_a_bad_start_rule_is_refused_at_construction(kwargs, message):
+    with pytest.raises(HyperparameterError, match=message):
+        MonteCarloControl("TabularPolicy", GridWorldVecEnv(4, seed=0, exploring_starts=True), **kwargs)
+
+
+def test_during_its_warm_up_racing_learns_exactly_what_uniform_starts_learn():
+    warm_up = WARM_UP_PER_PAIR * len(FREE_4X3) * 4
+    uniform, racing = model("uniform"), model("racing")
+    for m in (uniform, racing):
+        m.learn(20_000)  # about 3,300 episodes: fewer than the warm-up
+    assert racing._episode_num < warm_up
+    np.testing.assert_array_equal(racing.q_table, uniform.q_table)
+    np.testing.assert_array_equal(racing.visit_counts, uniform.visit_counts)
+    assert isinstance(racing._racing, RacingStarts) and racing._racing.counts.sum() == uniform.visit_counts.sum()
+
+
+def test_after_its_warm_up_racing_gives_the_close_races_more_starts():
+    # Cell 10, (2, 2): LEFT (optimal at gamma 0.999) and UP are the closest pair of the 4x3 world; RIGHT and DOWN
+    # are far below. Uniform starts give the four about the same number of returns; racing gives the close ones more.
+    counts = {}
+    for rule in ("uniform", "racing"):
+        m = model(rule)
+        m.learn(300_000)
+        counts[rule] = m.visit_counts[10].copy()
+    assert counts["racing"][LEFT] > 1.5 * counts["uniform"][LEFT]
+    assert counts["racing"][UP] > 1.5 * counts["uniform"][UP]
+    assert counts["racing"][RIGHT] < counts["uniform"][RIGHT]
+
+
+def test_every_start_pair_keeps_a_share_of_the_starts():
+    racing = RacingStarts(12, 4, np.array(FREE_4X3))
+    rng = np.random.default_rng(0)
+    q = np.zeros((12, 4))
+    q[:, 0] = 1.0  # UP best everywhere by far: the races of the other actions look settled
+    racing.record(np.arange(48).repeat(50), np.tile(np.linspace(-0.1, 0.1, 50), 48))
+    states, actions = racing.choose(20_000, q, np.zeros(12, dtype=np.int64), rng)
+    pairs = set(zip(states.tolist(), actions.tolist(), strict=True))
+    assert pairs == {(s, a) for s in FREE_4X3 for a in range(4)}  # the uniform share reaches every pair
+    assert abs(np.mean(actions == 0) - UNIFORM_SHARE / 4) < 0.01  # greedy pairs start only from the uniform share
+
+
+def test_an_env_that_cannot_place_its_copies_warns_once_and_keeps_uniform_starts():
+    racing = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=0, start_rule="racing")
+    uniform = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=0)
+    with pytest.warns(UserWarning, match="start_rule='racing' needs a VecEnv that can put its copies in chosen"):
+        racing.learn(2_000)
+    uniform.learn(2_000)
+    racing.learn(2_000, reset_num_timesteps=False)  # no second warning (pytest's filter would raise it: see pyproject)
+    uniform.learn(2_000, reset_num_timesteps=False)
+    np.testing.assert_array_equal(racing.q_table, uniform.q_table)
+
+
+def test_the_racing_statistics_are_saved_and_loaded(tmp_path):
+    m = model("racing", n_envs=16)
+    m.learn(60_000)
+    m.save(tmp_path / "racing")
+    loaded = MonteCarloControl.load(tmp_path / "racing", env=GridWorldVecEnv(16, seed=0, exploring_starts=True))
+    assert loaded.start_rule == "racing"
+    for name in ("counts", "weights", "squared_weights", "weighted_sums", "weighted_squares"):
+        np.testing.assert_array_equal(getattr(loaded._racing, name), getattr(m._racing, name))
+    loaded.learn(5_000, reset_num_timesteps=False)
+    assert loaded._racing.counts.sum() > m._racing.counts.sum()
