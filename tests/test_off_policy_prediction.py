@@ -390,9 +390,9 @@ def test_a_callable_behaviour_giving_bad_rows_is_refused_naming_the_state(optima
         model.learn(10)
 
 
-def test_a_callable_target_is_refused_off_policy():
-    with pytest.raises(ValueError, match="a callable target returns actions"):
-        MonteCarloPrediction(lambda obs: 0, envs.GridWorldVecEnv(2), behaviour_policy="uniform")
+def test_a_callable_target_read_as_a_distribution_is_refused_off_policy():
+    with pytest.raises(ValueError, match="a callable target returns actions"):  # deterministic=True takes it
+        MonteCarloPrediction(lambda obs: 0, envs.GridWorldVecEnv(2), behaviour_policy="uniform", deterministic=False)
 
 
 def test_estimator_and_step_size_checks(optimal_policy):

@@ -10,6 +10,7 @@ episodes, so that `load(..., force_reset=False)` goes on where the model stopped
 from __future__ import annotations
 
 import os
+import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -43,17 +44,30 @@ def _zip_path(path: Any) -> Path | None:
     return None if target.is_dir() else target
 
 
-def _saved_by(path: Any) -> tuple[str | None, str | None]:
+def _peek_data(path: Any, custom_objects: dict[str, Any] | None) -> Any:
+    """The saved model's data as SB3's load reads it, for a look before `load` (None if the file cannot be read).
+
+    `custom_objects` replace their keys unread, as in SB3's load; an object that cannot be deserialized warns
+    only once, in SB3's load itself, not also here.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Could not deserialize object", category=UserWarning)
+            data, _, _ = load_from_zip_file(path, load_data=True, custom_objects=custom_objects, verbose=0)
+    except Exception:  # a missing or damaged file (or bad custom_objects): load() reports it
+        return None
+    return data
+
+
+def _saved_by(path: Any, custom_objects: dict[str, Any] | None = None) -> tuple[str | None, str | None]:
     """(the algorithm class a saved model names by its `_saved_by` mark, the policy class of an SB3 model saved by
     another library), each None where it does not apply: unmarked (saved before models were marked), or unreadable
-    here (`load` then says what is wrong). A file object is put back where it was."""
+    here (`load` then says what is wrong). A file object is put back where it was; `custom_objects` are SB3's."""
     position = path.tell() if hasattr(path, "seek") and hasattr(path, "tell") else None
     if position is None and not isinstance(path, (str, os.PathLike)):
         return None, None
     try:
-        data, _, _ = load_from_zip_file(path, load_data=True, verbose=0)
-    except Exception:  # a missing or damaged file: load() reports it
-        return None, None
+        data = _peek_data(path, custom_objects)
     finally:
         if position is not None:
             path.seek(position)
@@ -136,7 +150,8 @@ class Persistence(BaseAlgorithm):
     def load(cls, path: Any, env: GymEnv | None = None, device: str = "auto", **kwargs: Any) -> Any:  # type: ignore[override]
         """SB3's load (env may also be an env id), with errors that say which file is wrong and why."""
         check_device(device)  # the tables live on the CPU, but a device that does not exist is a mistake
-        saved_by, foreign_policy = _saved_by(path)
+        custom_objects = kwargs.get("custom_objects")
+        saved_by, foreign_policy = _saved_by(path, custom_objects)
         if saved_by is not None and saved_by != cls.__name__:
             raise ValueError(f"{path} holds {_a(saved_by)}, not {_a(cls.__name__)}: load it with {saved_by}.load")
         if foreign_policy is not None:
@@ -145,7 +160,7 @@ class Persistence(BaseAlgorithm):
                 "load it with that algorithm's load, e.g. PPO.load or DQN.load"
             )
         if isinstance(env, str):
-            env = cls._env_for_load(path, env)
+            env = cls._env_for_load(path, env, custom_objects)
         if isinstance(env, gym.Env):
             env = checked(env)
         try:
@@ -194,11 +209,8 @@ class Persistence(BaseAlgorithm):
         self._at_start = np.ones(self.env.num_envs, dtype=bool) if starts is None else np.asarray(starts, dtype=bool)
 
     @classmethod
-    def _env_for_load(cls, path: Any, env_id: str) -> Any:
+    def _env_for_load(cls, path: Any, env_id: str, custom_objects: dict[str, Any] | None = None) -> Any:
         """Make the env of an id for `load`, with random starts if the saved model used exploring starts."""
-        try:
-            data, _, _ = load_from_zip_file(path, load_data=True)
-        except Exception:  # an unreadable file is reported by load() itself
-            data = None
+        data = _peek_data(path, custom_objects)  # None for an unreadable file, which load() itself reports
         exploring = bool(data and data.get("exploring_starts"))
         return starts_only_while_learning(make_env(env_id, exploring_starts=exploring))

@@ -6,7 +6,8 @@ gives into an `ActionProbabilities`, which answers for whole batches of state in
 - "uniform": every action with probability 1 / n_actions (no table);
 - an (n_states, n_actions) array of probabilities (rows finite, non-negative, summing to 1);
 - an (n_states,) array of actions (env values, action-space start included): a deterministic policy;
-- a callable from one observation to the n_actions probabilities of that state;
+- a callable from one observation to the n_actions probabilities of that state (for a deterministic target: a
+  callable from one observation to its action, read as the one-hot policy of those actions);
 - an SB3 model: this repo's `MonteCarloControl` (epsilon-soft over its greedy actions, read from its tables at
   every `refresh`), a model whose policy has `get_distribution` with a categorical distribution (PPO, A2C),
   or, for a deterministic target only, any model with `predict` (its deterministic action).
@@ -348,6 +349,31 @@ def _callable_rows(function: Callable[[Any], Any], indexer: StateIndexer) -> Cal
     return compute
 
 
+def _callable_action_rows(
+    function: Callable[[Any], Any], indexer: StateIndexer, n_actions: int, start: int, what: str
+) -> Callable[[np.ndarray], np.ndarray]:
+    """One-hot rows of a callable target's actions (env values), called once per state: a deterministic policy.
+
+    An answer that is not an action of the space is a ValueError naming the observation, as on-policy.
+    """
+
+    def compute(states: np.ndarray) -> np.ndarray:
+        one_hot = np.zeros((states.size, n_actions))
+        for row, state in enumerate(states.tolist()):
+            observation = indexer.observation(state)
+            action = function(observation)
+            integer = isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_))
+            if not integer or not start <= int(action) < start + n_actions:
+                raise ValueError(
+                    f"{what} returned {action!r} for the observation {observation!r}: it must return an "
+                    f"action (an integer from {start} to {start + n_actions - 1})"
+                )
+            one_hot[row, int(action) - start] = 1.0
+        return one_hot
+
+    return compute
+
+
 def _check_model_spaces(model: Any, indexer: StateIndexer, n_actions: int, what: str) -> None:
     space, actions = getattr(model, "observation_space", None), getattr(model, "action_space", None)
     if space is not None and space != indexer.space:
@@ -368,8 +394,9 @@ def action_probabilities(
     """The `ActionProbabilities` of a policy given as "uniform", an array, a callable or an SB3 model.
 
     `deterministic` reads a model as its deterministic policy (its greedy or most likely action: a target
-    evaluated with `deterministic=True`); otherwise as the distribution it acts with. `callables=False`
-    refuses callables (a target policy's callable returns actions, whose probabilities are unknown).
+    evaluated with `deterministic=True`); otherwise as the distribution it acts with. `callables=False` reads a
+    callable as a target's, which returns actions: with `deterministic` the one-hot policy of its actions (asked
+    once per state until `refresh`), without it refused (its probabilities are unknown).
     """
     n_states = indexer.n_states
     common: dict[str, Any] = {
@@ -404,13 +431,17 @@ def action_probabilities(
         result = ActionProbabilities(**common, table=table)
     elif hasattr(policy, "predict") or hasattr(policy, "policy"):
         result = _model_probabilities(policy, common, action_start, deterministic)
-    elif callable(policy):
-        if not callables:
+    elif callable(policy) and not callables:
+        if not deterministic:
             raise ValueError(
-                f"off-policy evaluation needs the probabilities of {what}, and a callable target returns actions: "
-                "give the target as an array of actions (n_states,) or of probabilities (n_states, n_actions), or "
-                "as a model"
+                f"off-policy evaluation needs the probabilities of {what}, and a callable target returns actions, "
+                "which with deterministic=False are a distribution it does not give: pass deterministic=True (its "
+                "actions as a deterministic policy), or give the probabilities as an (n_states, n_actions) array"
             )
+        result = ActionProbabilities(
+            **common, compute=_callable_action_rows(policy, indexer, n_actions, action_start, what)
+        )
+    elif callable(policy):
         result = ActionProbabilities(**common, compute=_callable_rows(policy, indexer))
     else:
         raise ValueError(

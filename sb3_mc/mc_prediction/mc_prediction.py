@@ -53,9 +53,10 @@ class MonteCarloPrediction(TabularMonteCarlo):
     model with a categorical distribution (PPO, A2C; a DQN has none and is refused). It must cover the
     target: b(a|s) > 0 wherever pi(a|s) > 0 (arrays are checked for every state at construction, callables
     and models for each state when first met; a ValueError names the states and actions). The target is
-    then an array of actions or of probabilities, or a model (its deterministic action with
-    `deterministic=True`, else its distribution); a callable target returns actions, not probabilities,
-    and is refused. Arrays and "uniform" are saved with the model; a callable or a model is not: give it back
+    then an array of actions or of probabilities, a model (its deterministic action with
+    `deterministic=True`, else its distribution), or a callable returning actions: with `deterministic=True`
+    the one-hot policy of its actions (asked once per state and learn), with False refused (it gives no
+    probabilities). Arrays and "uniform" are saved with the model; a callable or a model is not: give it back
     with `MonteCarloPrediction.load(path, env, behaviour_policy=...)`. `importance_sampling` chooses the estimator:
 
     - "weighted" (default): V = sum W G / sum W, kept as V(s) and the cumulative weight C(s) with
