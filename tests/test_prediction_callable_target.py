@@ -71,5 +71,7 @@ def test_a_stochastic_reading_of_a_callable_target_is_refused_in_one_line():
 )
 def test_a_callable_target_returning_no_action_is_refused_naming_the_observation(answer, shown):
     model = MonteCarloPrediction(lambda obs: answer, envs.GridWorldVecEnv(2, seed=0), behaviour_policy="uniform")
-    with pytest.raises(ValueError, match=rf"^the target policy returned {shown}.* for the observation 8: it must return"):
+    with pytest.raises(
+        ValueError, match=rf"^the target policy returned {shown}.* for the observation 8: it must return"
+    ):
         model.learn(10)

@@ -2,7 +2,8 @@
 
 Every backend calls `on_result(result)` in the calling process as soon as a run finishes (in completion
 order), so the caller can write its rows at once. A run that raises inside `run_one` comes back as a
-`RunResult` with `error` set; a worker that dies (a crashed process, a lost Ray task) is turned into one too.
+`RunResult` with `error` set; so does a lost Ray task, and a local run whose worker process died twice (the
+local pool is rebuilt after a death and the run retried once; the other runs go on).
 """
 
 from __future__ import annotations
@@ -10,9 +11,11 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.process import BaseProcess
 from typing import Any
 
@@ -26,6 +29,7 @@ RAY_HINT = "pip install 'sb3-mc[ray]'"
 
 OnResult = Callable[[RunResult], None]
 STOP_GRACE_S = 2.0  # after Ctrl-C: seconds the terminated workers get before they are killed
+WORKER_RETRIES = 1  # times a run whose worker process died is run again before it is reported failed
 
 
 def default_workers(n_runs: int) -> int:
@@ -50,36 +54,136 @@ def run_local(specs: Sequence[RunSpec], workers: int, on_result: OnResult) -> No
     "spawn" starts clean interpreters: no forked copies of torch's thread pools or of the parent's state.
     The workers ignore Ctrl-C (a terminal sends it to the whole process group): this process handles it, by
     terminating them (`_stop_workers`) and re-raising KeyboardInterrupt, so that it exits within seconds.
+
+    A worker that dies (SIGKILL from the out-of-memory killer, a crash) breaks the whole pool, and every run
+    not finished fails with BrokenProcessPool. Then the pool is rebuilt and those runs go on in it: the ones
+    that were waiting, or running in the workers the pool terminated, as they were; the run the dead worker
+    held is run `WORKER_RETRIES` more time(s), and is reported failed only if its worker dies again.
     """
     context = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker)
-    processes: dict[int, BaseProcess] = {}
-    futures: dict[Future, RunSpec] = {}
+    started = context.RawArray("q", len(specs))  # the pid of the worker that started each run (0: none yet)
+    processes: dict[int, BaseProcess] = {}  # every worker of every pool, for Ctrl-C
+    deaths: list[list[str]] = [[] for _ in specs]  # how the workers running each run died
+    todo = list(range(len(specs)))
+    executor: ProcessPoolExecutor | None = None
     try:
-        for spec in specs:
-            futures[executor.submit(run_one, spec)] = spec
-            processes.update(_pool_processes(executor))  # the pool starts a process per submit, up to `workers`
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(done, key=lambda f: _order(futures, f)):
-                try:
-                    result = future.result()
-                except Exception as error:  # the worker process died (BrokenProcessPool) or did not pickle
-                    result = _failed(futures[future], error)
-                on_result(result)
+        while todo:
+            executor = ProcessPoolExecutor(
+                max_workers=min(workers, len(todo)), mp_context=context, initializer=_init_worker, initargs=(started,)
+            )
+            futures: dict[Future, int] = {}
+            pool: dict[int, BaseProcess] = {}
+            for index in todo:
+                started[index] = 0
+                futures[executor.submit(_run_in_worker, index, specs[index])] = index
+                pool.update(_pool_processes(executor))  # the pool starts a process per submit, up to `workers`
+                processes.update(pool)
+            broken = _run_pool(specs, futures, on_result)
+            pool.update(_pool_processes(executor))
+            executor.shutdown(wait=True)  # a broken pool's processes are joined: their exit codes are final
+            todo = _after_break(specs, broken, started, pool, deaths, on_result) if broken else []
     except BaseException:  # KeyboardInterrupt: stop the runs in progress, drop the queue
-        processes.update(_pool_processes(executor))
+        if executor is not None:
+            processes.update(_pool_processes(executor))
         _stop_workers(list(processes.values()))
-        executor.shutdown(wait=False, cancel_futures=True)
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)
         raise
-    executor.shutdown(wait=True)
 
 
-def _init_worker() -> None:
+def _run_pool(specs: Sequence[RunSpec], futures: dict[Future, int], on_result: OnResult) -> list[int]:
+    """Hand each result to `on_result` as it comes; the runs lost to a broken pool (spec indices) are returned."""
+    broken: list[int] = []
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, return_when=FIRST_COMPLETED)
+        for future in sorted(done, key=futures.__getitem__):
+            index = futures[future]
+            try:
+                result = future.result()
+            except BrokenProcessPool:  # a worker died: this run is run again or reported by `_after_break`
+                broken.append(index)
+                continue
+            except Exception as error:  # the result did not pickle
+                result = _failed(specs[index], error)
+            on_result(result)
+    return broken
+
+
+def _after_break(
+    specs: Sequence[RunSpec],
+    broken: list[int],
+    started: Any,
+    pool: dict[int, BaseProcess],
+    deaths: list[list[str]],
+    on_result: OnResult,
+) -> list[int]:
+    """The runs a broken pool lost that go on in a new one; those whose worker died once too often are reported.
+
+    The dead worker is the one that did not end by the pool's own SIGTERM (sent to the others when it broke);
+    the runs started in it are charged a death. If none can be told apart (the dead one was sent SIGTERM too, or
+    died while it held no run), every lost run is charged, so that a pool that keeps breaking ends.
+    """
+    how = {pid: _death(process.exitcode) for pid, process in pool.items()}
+    dead = {pid for pid, process in pool.items() if process.exitcode not in (0, None, -signal.SIGTERM)}
+    held = [index for index in broken if started[index] in dead]
+    charged = set(held or broken)
+    again: list[int] = []
+    for index in broken:
+        if index not in charged:
+            again.append(index)
+            continue
+        deaths[index].append(how.get(started[index], "its cause unknown"))
+        spec = specs[index]
+        if len(deaths[index]) > WORKER_RETRIES:
+            on_result(RunResult(spec.algo, spec.seed, error=_died_text(deaths[index])))
+            continue
+        print(
+            f"{spec.algo} seed {spec.seed}: its worker process died ({deaths[index][-1]}); running it again",
+            file=sys.stderr,
+        )
+        again.append(index)
+    return again
+
+
+def _death(exitcode: int | None) -> str:
+    """How a process ended, for a message: "killed by SIGKILL", "exit code 3"."""
+    if exitcode is None:
+        return "its cause unknown"
+    if exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+def _died_text(deaths: list[str]) -> str:
+    """The error of a run whose worker died each time it ran: how, the first time and at each retry."""
+    retries = len(deaths) - 1
+    again = "; ".join(deaths[1:])
+    return (
+        f"WorkerDied: its worker process died ({deaths[0]}), and again when the run was retried "
+        f"{'once' if retries == 1 else f'{retries} times'} ({again})"
+    )
+
+
+_STARTED: Any = None  # in a worker: the parent's array of which worker started each run
+
+
+def _init_worker(started: Any = None) -> None:
     """Each worker: Ctrl-C is for the parent (which terminates the workers), then one torch thread."""
+    global _STARTED
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STARTED = started
     configure_worker()
+
+
+def _run_in_worker(index: int, spec: RunSpec) -> RunResult:
+    """`run_one` in a pool's worker, noting first (in the parent's shared array) that this process holds the run."""
+    if _STARTED is not None:
+        _STARTED[index] = os.getpid()
+    return run_one(spec)
 
 
 def _pool_processes(executor: ProcessPoolExecutor) -> dict[int, BaseProcess]:
@@ -103,10 +207,6 @@ def _stop_workers(processes: Sequence[BaseProcess], grace: float = STOP_GRACE_S)
         if process.is_alive():
             process.kill()
             process.join(1.0)
-
-
-def _order(futures: dict[Future, RunSpec], future: Future) -> int:
-    return list(futures).index(future)
 
 
 def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, on_result: OnResult) -> None:
