@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	# torch's CPU build first (a plain `torch` requirement would pull a CUDA build of several GB)
 	$(PY) -m pip install --quiet --disable-pip-version-check torch==2.13.0
-	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[plots,progress,dev,ray,zoo]"
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[plots,progress,dev,ray,zoo,contrib]"
 	touch $(STAMP)
 
 install: $(STAMP)

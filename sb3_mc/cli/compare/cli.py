@@ -1,6 +1,9 @@
-"""`sb3-mc compare`: MonteCarloControl against PPO and DQN on a tabular env, over seeds, in parallel.
+"""`sb3-mc compare`: MonteCarloControl against PPO, DQN or any SB3 algorithm on a tabular env, over seeds, in parallel.
 
     sb3-mc compare --env GridWorld4x3-v0 --algos mc ppo dqn --seeds 3 --timesteps 200000 --out runs/compare
+
+`--algos` takes the names of `sb3_mc.cli.compare.algorithms.ALGOS` (mc, mc-off-policy, Stable-Baselines3's and
+sb3-contrib's algorithms in lower case: a2c, qrdqn, trpo, ...) and any `BaseAlgorithm` subclass as `module:Class`.
 
 An env that another package registers is named as with `train`: `--gym-packages MODULE` (this process and
 every run import MODULE first: local workers and Ray tasks are fresh processes) or `--env MODULE:ID`.
@@ -21,7 +24,11 @@ The defaults are `sb3_mc.cli.compare.config.DEFAULT_CONFIG`; a `--config` YAML f
       ent_coef: null           # null: drop the default, SB3's own applies
       policy_kwargs: {net_arch: [32], activation_fn: relu}
     dqn:
-      reward_scale: 1.0        # training rewards times this (ppo and dqn)
+      reward_scale: 1.0        # training rewards times this (deep algorithms)
+    a2c:
+      n_steps: 16              # every algorithm has a section of its own
+    "my_package:MyAlgo":       # and so has a module:Class one
+      n_envs: 2
 """
 
 from __future__ import annotations
@@ -37,15 +44,18 @@ __all__ = ["add_arguments", "add_parser", "build_parser", "main", "run_compare_c
 
 DESCRIPTION = """\
 Train every (algorithm, seed) pair with Stable-Baselines3 on one tabular env and compare them: mc is
-MonteCarloControl with exploring starts, ppo and dqn use MlpPolicy on one-hot observations. At every
-checkpoint the greedy policy is scored exactly against the dynamic-programming optimum (envs with a model)
-and by evaluate_policy. OUT gets runs.csv, curves.png, summary.md and settings.json (what the rows were made
-with), each written whole or not at all. An OUT that holds files already is refused unless --overwrite (start
-afresh) or --resume (keep the finished runs of the same settings and run the missing ones) is given."""
+MonteCarloControl with exploring starts; ppo, dqn, a2c and the other Stable-Baselines3 and sb3-contrib
+algorithms (sb3-contrib: pip install 'sb3-mc[contrib]'), or a BaseAlgorithm subclass given as module:Class,
+learn on one-hot observations. At every checkpoint the greedy policy is scored exactly against the
+dynamic-programming optimum (envs with a model) and by evaluate_policy. OUT gets runs.csv, curves.png,
+summary.md and settings.json (what the rows were made with), each written whole or not at all. An OUT that
+holds files already is refused unless --overwrite (start afresh) or --resume (keep the finished runs of the same
+settings and run the missing ones) is given."""
 
 CONFIG_HELP = (
     "YAML file updating the defaults: top-level `gamma` (all algorithms, default "
-    f"{DEFAULT_CONFIG['gamma']}) and one section per algorithm (mc, ppo, dqn) with `n_envs`, `reward_scale` "
+    f"{DEFAULT_CONFIG['gamma']}) and one section per algorithm (mc, ppo, a2c, ..., module:Class) with `n_envs`, "
+    "`reward_scale` "
     '(training rewards times this) and constructor arguments; "lin_<x>" is a linear schedule from x to 0; '
     "null removes a default"
 )
@@ -63,7 +73,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         nargs="+",
         default=list(DEFAULT_ALGOS),
         metavar="ALGO",
-        help=f"algorithms among {', '.join(ALGOS)} (default: {' '.join(DEFAULT_ALGOS)})",
+        help=(
+            f"algorithms among {', '.join(ALGOS)}, or a BaseAlgorithm subclass as module:Class "
+            f"(default: {' '.join(DEFAULT_ALGOS)})"
+        ),
     )
     parser.add_argument("--seeds", type=positive_int, default=3, help="seeds 0..N-1 for every algorithm (3)")
     parser.add_argument("--timesteps", type=positive_int, required=True, help="env steps per run")
@@ -97,7 +110,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the `compare` subcommand to an argparse subparsers object; its `func` is `run_compare_command`."""
     parser = subparsers.add_parser(
         "compare",
-        help="compare mc, ppo and dqn over seeds (CSV, curves, summary)",
+        help="compare mc with ppo, dqn or any SB3 algorithm over seeds (CSV, curves, summary)",
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

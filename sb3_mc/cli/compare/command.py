@@ -10,13 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_mc.cli.compare import backends, report
-from sb3_mc.cli.compare.config import (
-    ALGOS,
-    check_config,
-    load_config,
-    merge_config,
-    used_config,
-)
+from sb3_mc.cli.compare.algorithms import algorithm, check_action_space, load_class, normalise_name
+from sb3_mc.cli.compare.config import check_config, load_config, merge_config, used_config
 from sb3_mc.cli.compare.evaluation import Evaluator
 from sb3_mc.cli.compare.out_folder import Earlier, Outputs, earlier_runs, entries, not_empty_message, out_mode
 from sb3_mc.cli.compare.runs import RunResult, RunSpec, make_model, make_training_env
@@ -40,14 +35,32 @@ MAX_CHECKPOINTS = 10_000  # checkpoints of one run (timesteps / eval-every)
 
 
 def _check_algos(algos: list[str]) -> list[str]:
+    """The algorithms' names, each once (known names in lower case), after checking that each can be loaded.
+
+    An unknown name, a module:Class that cannot be imported or is no `BaseAlgorithm`, an algorithm compare
+    cannot judge (maskableppo) and an sb3-contrib one without sb3-contrib installed are one-line CliErrors.
+    """
     chosen: list[str] = []
     for algo in algos:
-        name = algo.lower()
-        if name not in ALGOS:
-            raise CliError(f"unknown algorithm {algo!r}: choose from {', '.join(ALGOS)}")
+        name = normalise_name(algo)
+        load_class(algorithm(name))
         if name not in chosen:
             chosen.append(name)
     return chosen
+
+
+def _check_action_spaces(algos: list[str], env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """A CliError for an algorithm that cannot act in the env's action space (sac, td3, ... on Discrete actions)."""
+    import gymnasium as gym
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        probe = gym.make(env_id, **env_kwargs)
+    try:
+        for name in algos:
+            check_action_space(algorithm(name), probe.action_space, env_id)
+    finally:
+        probe.close()
 
 
 def _evaluator(env_id: str, env_kwargs: dict[str, Any], gamma: float, eval_episodes: int) -> Evaluator:
@@ -102,6 +115,15 @@ def _check_runs_can_start(specs: list[RunSpec]) -> None:
                 ) from None
             try:
                 make_model(spec, env)
+            except CliError:
+                raise
+            except AssertionError as error:  # SB3's check of the action space, for a module:Class algorithm
+                text = error_text(error)
+                if "only supports" not in text:
+                    raise CliError(
+                        f"config {spec.algo}: its settings are refused when the model is made: {text}"
+                    ) from None
+                raise CliError(f"{spec.algo} cannot run on {spec.env_id}: {text}") from None
             except Exception as error:
                 raise CliError(
                     f"config {spec.algo}: its settings are refused when the model is made: {error_text(error)}"
@@ -115,8 +137,9 @@ def run_compare_command(args: argparse.Namespace) -> int:
 
     Raises sb3_mc.cli.shared.CliError for bad input, all of it found before any run starts and before --out is
     made or written: an --out that cannot be written, or that holds files without --overwrite or --resume (or
-    an earlier comparison --resume cannot continue), an unknown algorithm, env or gym package, a non-tabular
-    env, a bad config (also one that the models' constructors refuse), a budget or a number of runs out of bounds.
+    an earlier comparison --resume cannot continue), an unknown algorithm, env or gym package, an algorithm that
+    cannot act in the env's action space or whose package is missing, a non-tabular env, a bad config (also one
+    that the models' constructors refuse), a budget or a number of runs out of bounds.
     """
     mode = out_mode(args)
     out = output_dir(args.out, "--out", OUT_FILES)
@@ -130,7 +153,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
     import_packages(gym_packages)
     check_env_id(args.env)
     env_kwargs = parse_env_kwargs(args.env_kwargs)
-    config = merge_config(load_config(args.config))
+    config = merge_config(load_config(args.config), algos)
     gamma = check_config(config, algos)
     timesteps = int(args.timesteps)
     eval_every = int(args.eval_every) if args.eval_every else max(1, timesteps // 20)
@@ -156,6 +179,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
     has_model = evaluator.has_model
     optimal_value = float(evaluator.optimal_value) if has_model else None
     evaluator.close()
+    _check_action_spaces(algos, args.env, env_kwargs)
 
     specs = [
         RunSpec(

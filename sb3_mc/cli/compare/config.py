@@ -1,7 +1,8 @@
 """The settings of `sb3-mc compare`: its defaults, a --config YAML file read and checked, and the two merged.
 
-A --config file updates `DEFAULT_CONFIG` key by key: `gamma` at the top level, one section per algorithm
-(`n_envs`, `reward_scale` and constructor arguments; "lin_<x>" strings are linear schedules).
+A --config file updates `DEFAULT_CONFIG` key by key: `gamma` at the top level, one section per algorithm (a
+known name such as `a2c`, or `module:Class`) with `n_envs`, `reward_scale` and constructor arguments ("lin_<x>"
+strings are linear schedules).
 """
 
 from __future__ import annotations
@@ -9,10 +10,19 @@ from __future__ import annotations
 import copy
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from sb3_mc.cli.compare.algorithms import (
+    ALGOS,
+    CUSTOM_DEFAULTS,
+    DEFAULT_ALGOS,
+    KNOWN,
+    TABULAR_ALGOS,
+    algorithm,
+    is_custom,
+)
 from sb3_mc.cli.shared import CliError, error_text
 
 __all__ = [
@@ -29,62 +39,19 @@ __all__ = [
     "used_config",
 ]
 
-ALGOS = ("mc", "mc-off-policy", "ppo", "dqn")
-DEFAULT_ALGOS = ("mc", "ppo", "dqn")  # what --algos runs unless told
-TABULAR_ALGOS = ("mc", "mc-off-policy")  # the Monte Carlo algorithms: tabular observations, true returns
-
-
 # Keys of an algorithm's section that are not constructor arguments.
 RUN_KEYS = ("n_envs", "reward_scale")
 
-# The defaults of `sb3-mc compare`, updated key by key by a --config YAML file of the same shape. Per algorithm:
-# `n_envs` (envs per run), `reward_scale` (ppo / dqn: training rewards times this; evaluation is unscaled) and
-# the constructor arguments of MonteCarloControl / PPO / DQN ("lin_<x>" strings are linear schedules).
-# `gamma` is shared by all algorithms and by the dynamic-programming optimum.
+# The defaults of `sb3-mc compare`, updated key by key by a --config YAML file of the same shape. Per algorithm
+# (`sb3_mc.cli.compare.algorithms` holds each one's defaults and where they come from): `n_envs` (envs per run),
+# `reward_scale` (deep algorithms: training rewards times this; evaluation is unscaled) and the constructor
+# arguments ("lin_<x>" strings are linear schedules). `gamma` is shared by all algorithms and by the
+# dynamic-programming optimum.
 DEFAULT_CONFIG: dict[str, Any] = {
     # One discount for every algorithm and for the dynamic-programming optimum. 0.999 as in the repo's
     # benches: at gamma = 0.99 the optimal policy of the 4x3 world changes at (2, 2).
     "gamma": 0.999,
-    # MonteCarloControl with its own defaults (exploring starts, first visit, recency-weighted averages);
-    # 16 copies of the native GridWorldVecEnv for the grid worlds, a DummyVecEnv of 16 otherwise.
-    "mc": {"n_envs": 16},
-    # OffPolicyMonteCarloControl with its own defaults (epsilon-greedy behaviour, weighted importance sampling),
-    # on the same envs as mc.
-    "mc-off-policy": {"n_envs": 16},
-    # PPO: SB3's defaults except a shorter rollout (4 envs x 256 steps = 1024 steps per update, about 150
-    # episodes of the 4x3 world) and a small entropy bonus.
-    "ppo": {
-        "n_envs": 4,
-        "learning_rate": 3e-4,
-        "n_steps": 256,
-        "batch_size": 64,
-        "n_epochs": 10,
-        "gae_lambda": 0.95,
-        "clip_range": 0.2,
-        "ent_coef": 0.01,
-    },
-    # DQN: a linearly decaying learning rate (the Q gaps that decide the optimal policy are about 0.02, smaller
-    # than the noise of a constant step); the rewards halved in training (reward_scale) so that TD errors stay
-    # below 1, where SB3's Huber loss is a squared loss: with errors beyond 1 (the -1 of the stairs) the clipped
-    # gradient biases Q towards the median outcome, which overrates (1, 2) UP by about 0.09 and turns (2, 2) UP
-    # instead of LEFT; and no hidden layers (net_arch []): a linear Q on one-hot inputs is a table of Q(s, a)
-    # trained by Adam. With SB3's [64, 64] the updates of the often visited cells drag the Q values of the
-    # rarely visited ones and the greedy action of the off-path cells keeps flipping.
-    "dqn": {
-        "n_envs": 1,
-        "reward_scale": 0.5,
-        "learning_rate": "lin_1e-3",
-        "buffer_size": 50_000,
-        "learning_starts": 1000,
-        "batch_size": 128,
-        "train_freq": 4,
-        "gradient_steps": 1,
-        "target_update_interval": 500,
-        "exploration_fraction": 0.3,
-        "exploration_initial_eps": 1.0,
-        "exploration_final_eps": 0.05,
-        "policy_kwargs": {"net_arch": []},
-    },
+    **{name: copy.deepcopy(algo.defaults) for name, algo in KNOWN.items()},
 }
 
 _LINEAR = re.compile(r"^lin_([-+0-9.eE]+)$")
@@ -123,14 +90,21 @@ def _policy_kwargs(kwargs: Any) -> Any:
     return {**kwargs, "activation_fn": getattr(nn, cls_name)}
 
 
-def merge_config(user: dict[str, Any] | None) -> dict[str, Any]:
+def merge_config(user: dict[str, Any] | None, algos: Iterable[str] = ()) -> dict[str, Any]:
     """The defaults updated with a user config: `gamma` replaced, each algorithm's section merged key by key.
 
-    A key set to None (YAML `null`) in an algorithm's section removes it, so the SB3 default applies.
+    A key set to None (YAML `null`) in an algorithm's section removes it, so the SB3 default applies. A
+    `module:Class` algorithm among `algos` gets a section of its own (`n_envs` 1) if the user config has none.
+
+    :param user: the --config file's mapping (None: no file)
+    :param algos: the algorithms of the comparison
     """
     config = copy.deepcopy(DEFAULT_CONFIG)
+    for name in algos:
+        if is_custom(name):
+            config.setdefault(name, copy.deepcopy(CUSTOM_DEFAULTS))
     for key, value in (user or {}).items():
-        if key in ALGOS:
+        if key in ALGOS or is_custom(str(key)):
             section = config.setdefault(key, {})
             for name, setting in (value or {}).items():
                 if setting is None:
@@ -146,7 +120,7 @@ FORBIDDEN_KEYS = {
     "gamma": "gamma is shared by all algorithms: set it at the top level of the config",
     "seed": "seeds come from --seeds",
     "env": "the env comes from --env",
-    "policy": "the policy is fixed (TabularPolicy for mc, MlpPolicy for ppo and dqn)",
+    "policy": "the policy is fixed (TabularPolicy for mc, MlpPolicy for ppo and dqn, LinearPolicy for ars)",
     "device": "runs are on the CPU",
     "verbose": "runs are silent",
 }
@@ -177,10 +151,12 @@ def load_config(path: str | None) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise CliError(f"--config {path} must be a mapping (gamma, mc, ppo, dqn), got {type(data).__name__}")
-    unknown = sorted(str(k) for k in data if k not in ("gamma", *ALGOS))
+    unknown = sorted(str(k) for k in data if k not in ("gamma", *ALGOS) and not is_custom(str(k)))
     if unknown:
-        raise CliError(f"--config {path}: unknown keys {unknown}; allowed: gamma, {', '.join(ALGOS)}")
-    for algo in ALGOS:
+        raise CliError(
+            f"--config {path}: unknown keys {unknown}; allowed: gamma, {', '.join(ALGOS)} or a module:Class algorithm"
+        )
+    for algo in _sections(data):
         section = data.get(algo)
         if section is not None and not isinstance(section, dict):
             raise CliError(f"--config {path}: section {algo!r} must be a mapping of settings, got {section!r}")
@@ -188,6 +164,11 @@ def load_config(path: str | None) -> dict[str, Any]:
         if bad:
             raise CliError(f"--config {path}: the keys of section {algo!r} must be names, got {bad[0]!r}")
     return data
+
+
+def _sections(config: dict[str, Any]) -> list[str]:
+    """The algorithm sections a config may hold: the known names and the module:Class ones it has."""
+    return [*ALGOS, *(str(key) for key in config if is_custom(str(key)))]
 
 
 def check_config(config: dict[str, Any], algos: list[str]) -> float:
@@ -200,7 +181,7 @@ def check_config(config: dict[str, Any], algos: list[str]) -> float:
         raise CliError(f"config gamma must be a number in (0, 1], got {config['gamma']!r}") from None
     if not 0.0 < gamma <= 1.0:
         raise CliError(f"config gamma must be in (0, 1], got {config['gamma']!r}")
-    for algo in ALGOS:
+    for algo in _sections(config):
         section = config.get(algo)
         if not isinstance(section, dict):
             raise CliError(f"config section {algo!r} must be a mapping of settings, got {section!r}")
@@ -215,7 +196,7 @@ def check_config(config: dict[str, Any], algos: list[str]) -> float:
         scale = section.get("reward_scale", 1.0)
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
             raise CliError(f"config {algo}.reward_scale must be a positive number, got {scale!r}")
-        if algo in TABULAR_ALGOS and "reward_scale" in section and scale != 1.0:
+        if algorithm(algo).tabular and "reward_scale" in section and scale != 1.0:
             raise CliError(f"config {algo}.reward_scale is not supported (Monte Carlo averages the true returns)")
     return gamma
 

@@ -1,15 +1,16 @@
 """`OneHotObservation`: tabular observations as one-hot float vectors, for SB3's `MlpPolicy`.
 
-PPO and DQN need a `Box` observation to feed a multi-layer perceptron. A `Discrete(n)` state index becomes a
-float32 vector of length n with a single 1; a `Tuple` of `Discrete` spaces (Blackjack-v1) or a 1-D
-`MultiDiscrete` becomes the concatenation of one one-hot block per component (length = the sum of the
-component sizes, one 1 per block). `start` offsets are honoured: in `Discrete(3, start=-1)` the observation
--1 lights the first position.
+Every deep algorithm of a comparison (PPO, DQN, A2C, QR-DQN, TRPO, ARS, a module:Class `BaseAlgorithm`) learns
+on `one_hot_env`'s env: it needs a `Box` observation to feed a multi-layer perceptron (or ARS's linear policy).
+A `Discrete(n)` state index becomes a float32 vector of length n with a single 1; a `Tuple` of `Discrete` spaces
+(Blackjack-v1) or a 1-D `MultiDiscrete` becomes the concatenation of one one-hot block per component (length =
+the sum of the component sizes, one 1 per block). `start` offsets are honoured: in `Discrete(3, start=-1)` the
+observation -1 lights the first position.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -17,7 +18,7 @@ from gymnasium import spaces
 
 from sb3_mc.common.tabular_spaces import StateIndexer
 
-__all__ = ["OneHotEncoder", "OneHotObservation", "one_hot_space"]
+__all__ = ["OneHotEncoder", "OneHotObservation", "one_hot_env", "one_hot_space"]
 
 
 class OneHotEncoder:
@@ -89,3 +90,16 @@ class OneHotObservation(gym.ObservationWrapper):
 
     def observation(self, observation: Any) -> np.ndarray:
         return self.encoder.encode(observation)
+
+
+def one_hot_env(env: gym.Env, reward_scale: float = 1.0) -> gym.Env:
+    """`env` as a deep algorithm of a comparison trains on it: one-hot observations, rewards times `reward_scale`.
+
+    :param env: an env with a tabular observation space
+    :param reward_scale: the factor of the training rewards (1.0: unchanged; the evaluation is never scaled)
+    """
+    wrapped: gym.Env = OneHotObservation(env)
+    if reward_scale != 1.0:
+        scale = float(reward_scale)
+        wrapped = gym.wrappers.TransformReward(wrapped, lambda r: scale * cast(float, r))  # a reward is a number
+    return wrapped

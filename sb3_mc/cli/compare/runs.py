@@ -28,21 +28,25 @@ The three model-based columns are empty (NaN) for envs without a model. Blackjac
 its exact model is `sb3_mc.blackjack_model` (values from Gymnasium's deal under the env's `sab` / `natural` rules,
 the share over the 280 hands a player can hold).
 
-The greedy policy is a table: for MonteCarloControl its ``greedy_policy``; for PPO and DQN the deterministic
-``predict`` of the one-hot observation of every state. The returns are measured by ``evaluate_policy`` with a
-small predictor that looks actions up in that table, which is exactly what the model's deterministic
-``predict`` would answer (its action depends on the observation only) but costs no network call per step.
+The greedy policy is a table: for MonteCarloControl its ``greedy_policy``; for the deep algorithms (PPO, DQN,
+A2C, QR-DQN, ...) the deterministic ``predict`` of the one-hot observation of every state. The returns are
+measured by ``evaluate_policy`` with a small predictor that looks actions up in that table, which is exactly what
+the model's deterministic ``predict`` would answer (its action depends on the observation only) but costs no
+network call per step. RecurrentPPO's action also depends on its LSTM state: its table is what it does from a
+fresh state, the memoryless policy it would follow if every step began an episode.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
+from sb3_mc.cli.compare.algorithms import algorithm, constructor_arguments, load_class
 from sb3_mc.cli.compare.config import (
     ALGOS,
     DEFAULT_ALGOS,
@@ -123,54 +127,46 @@ class RunResult:
 def make_training_env(spec: RunSpec, option: str | None = None) -> VecEnv:
     """The VecEnv a run trains on.
 
-    mc and mc-off-policy: `sb3_mc.cli.env_factory.make_train_env`, the envs of `sb3-mc train` (exploring starts
-    off if the section sets `exploring_starts: false`). ppo / dqn: a DummyVecEnv of the plain env with one-hot
-    observations (and rewards times `reward_scale`). More Python envs than fit are a CliError naming `option`.
+    The Monte Carlo algorithms (mc, mc-off-policy, a `TabularMonteCarlo` given as module:Class):
+    `sb3_mc.cli.env_factory.make_train_env`, the envs of `sb3-mc train` (exploring starts off if the section sets
+    `exploring_starts: false`). Every deep algorithm (ppo, dqn, a2c, qrdqn, any other `BaseAlgorithm`): a
+    DummyVecEnv of the plain env with one-hot observations (`one_hot.one_hot_env`, rewards times `reward_scale`).
+    More Python envs than fit are a CliError naming `option`.
     """
     import envs  # noqa: F401  (registers the grid worlds)
-    from sb3_mc.cli.compare.one_hot import OneHotObservation
+    from sb3_mc.cli.compare.one_hot import one_hot_env
     from sb3_mc.cli.env_factory import make_python_vec_env, make_train_env
 
     env_id, env_kwargs = spec.env_id, dict(spec.env_kwargs)
     option = option or f"config {spec.algo}.n_envs"
-    if spec.algo in TABULAR_ALGOS:
+    if algorithm(spec.algo).tabular:
         exploring = bool(spec.settings.get("exploring_starts", True))
         return make_train_env(env_id, env_kwargs, spec.n_envs, spec.seed, exploring, option=option)
 
     scale = float(spec.settings.get("reward_scale", 1.0))
 
     def make_deep() -> gym.Env:
-        env: gym.Env = OneHotObservation(gym.make(env_id, **env_kwargs))
-        if scale != 1.0:
-            env = gym.wrappers.TransformReward(env, lambda r: scale * cast(float, r))  # a reward is a number
-        return env
+        return one_hot_env(gym.make(env_id, **env_kwargs), scale)
 
     return make_python_vec_env(make_deep, env_id, env_kwargs, spec.n_envs, spec.seed, option)
 
 
 def make_model(spec: RunSpec, env: VecEnv) -> BaseAlgorithm:
-    """The SB3 model of a run: MonteCarloControl, or PPO / DQN with MlpPolicy, seeded with the run's seed."""
-    kwargs = {key: _resolve(value) for key, value in spec.hyperparams.items()}
+    """The model of a run, seeded with the run's seed: the algorithm's class (`algorithms.load_class`: a known
+    name or module:Class, imported here, so in the worker too) with its policy (`TabularPolicy` for the Monte Carlo
+    algorithms, `MlpPolicy` for most deep ones) and the section's constructor arguments.
+
+    gamma, seed, verbose and device are passed to every constructor that takes them (ARS has no gamma).
+    """
+    algo = algorithm(spec.algo)
+    cls = load_class(algo)
+    # copies: some constructors add to the dicts they are given (QR-DQN puts its optimizer in policy_kwargs), and
+    # the section is also the comparison's record of its settings
+    kwargs = {key: _resolve(copy.deepcopy(value)) for key, value in spec.hyperparams.items()}
     if "policy_kwargs" in kwargs:
         kwargs["policy_kwargs"] = _policy_kwargs(kwargs["policy_kwargs"])
-    common: dict[str, Any] = {"gamma": spec.gamma, "seed": spec.seed, "verbose": 0, "device": "cpu"}
-    if spec.algo == "mc":
-        from sb3_mc import MonteCarloControl
-
-        return MonteCarloControl("TabularPolicy", env, **common, **kwargs)
-    if spec.algo == "mc-off-policy":
-        from sb3_mc import OffPolicyMonteCarloControl
-
-        return OffPolicyMonteCarloControl("TabularPolicy", env, **common, **kwargs)
-    if spec.algo == "ppo":
-        from stable_baselines3 import PPO
-
-        return PPO("MlpPolicy", env, **common, **kwargs)
-    if spec.algo == "dqn":
-        from stable_baselines3 import DQN
-
-        return DQN("MlpPolicy", env, **common, **kwargs)
-    raise ValueError(f"unknown algorithm {spec.algo!r}; choose from {', '.join(ALGOS)}")
+    common = constructor_arguments(cls, {"gamma": spec.gamma, "seed": spec.seed, "verbose": 0, "device": "cpu"})
+    return cls(algo.policy, env, **common, **kwargs)
 
 
 def configure_worker() -> None:
