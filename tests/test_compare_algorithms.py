@@ -243,6 +243,11 @@ def test_an_sb3_contrib_algorithm_without_sb3_contrib_says_what_to_install(monke
     [
         ("a2c:\n  n_envs: 0\n", "config a2c.n_envs must be a positive integer, got 0"),
         ("a2c:\n  seed: 3\n", "config a2c.seed is not allowed: seeds come from --seeds"),
+        (
+            "a2c:\n  policy: CnnPolicy\n",
+            "config a2c.policy is not allowed: the policy is fixed (TabularPolicy for mc, LinearPolicy for ars, "
+            "MlpLstmPolicy for recurrentppo, MlpPolicy for the other deep algorithms)",
+        ),
         ('"stable_baselines3:A2C": [1]\n', "section 'stable_baselines3:A2C' must be a mapping of settings, got [1]"),
     ],
 )

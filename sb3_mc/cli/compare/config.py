@@ -120,7 +120,8 @@ FORBIDDEN_KEYS = {
     "gamma": "gamma is shared by all algorithms: set it at the top level of the config",
     "seed": "seeds come from --seeds",
     "env": "the env comes from --env",
-    "policy": "the policy is fixed (TabularPolicy for mc, MlpPolicy for ppo and dqn, LinearPolicy for ars)",
+    "policy": "the policy is fixed (TabularPolicy for mc, LinearPolicy for ars, MlpLstmPolicy for recurrentppo, "
+    "MlpPolicy for the other deep algorithms)",
     "device": "runs are on the CPU",
     "verbose": "runs are silent",
 }
