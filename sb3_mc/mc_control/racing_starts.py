@@ -23,7 +23,7 @@ import numpy as np
 __all__ = ["RacingStarts", "UNIFORM_SHARE", "WARM_UP_PER_PAIR"]
 
 #: The share of starts drawn uniformly among the start pairs even once racing has begun.
-UNIFORM_SHARE = 0.2
+UNIFORM_SHARE = 0.35
 #: Episodes per start pair (start states x actions) before racing begins; until then every start is uniform.
 WARM_UP_PER_PAIR = 150
 

@@ -29,7 +29,7 @@ from sb3_mc.common.atomic import write_text
 
 __all__ = ["run_compare_command"]
 
-OUT_FILES = ("runs.csv", "curves.png", "summary.md", report.SETTINGS_FILE)
+OUT_FILES = ("runs.csv", "curves.png", report.PROFILES_FILE, "summary.md", report.SETTINGS_FILE)
 MAX_RUNS = 10_000  # algorithms x seeds
 MAX_CHECKPOINTS = 10_000  # checkpoints of one run (timesteps / eval-every)
 
@@ -228,7 +228,7 @@ def _announce(out: Path, settings: report.Settings, earlier: Earlier, specs: lis
         dropped = f"; dropping the rows of the unfinished runs {redo}" if redo else ""
         print(f"resuming {out}: {len(earlier.done)} finished runs in runs.csv are kept{dropped}", file=sys.stderr)
     if not specs:
-        print(f"nothing to run: rebuilding curves.png and summary.md in {out}", file=sys.stderr)
+        print(f"nothing to run: rebuilding curves.png, profiles.png and summary.md in {out}", file=sys.stderr)
         return
     workers = settings.workers
     where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "all cores"
@@ -276,7 +276,7 @@ def _write_outputs(
     interrupted: bool,
     has_model: bool,
 ) -> None:
-    """runs.csv, settings.json, curves.png and summary.md from all the rows, each replaced atomically."""
+    """runs.csv, settings.json, curves.png, profiles.png and summary.md from all the rows, each replaced atomically."""
     rows = outputs.writer.rows
     notes = []
     if interrupted:
@@ -288,14 +288,20 @@ def _write_outputs(
         if rows:
             report.save_curves(rows, settings.algos, out / "curves.png", title=settings.env_id, has_model=has_model)
         else:
-            (out / "curves.png").unlink(missing_ok=True)  # an earlier comparison's, which --overwrite replaces
-            notes.append("No run finished, so there is no curves.png.")
+            for picture in ("curves.png", report.PROFILES_FILE):  # an earlier comparison's, which --overwrite replaces
+                (out / picture).unlink(missing_ok=True)
+            notes.append("No run finished, so there is no curves.png or profiles.png.")
     except ImportError:
-        notes.append("curves.png was not written: it needs matplotlib (pip install 'sb3-mc[plots]').")
+        notes.append(
+            "curves.png and profiles.png were not written: they need matplotlib (pip install 'sb3-mc[plots]')."
+        )
     text = report.summary_markdown(settings, rows, failures, has_model=has_model, notes=notes)
     write_text(out / "summary.md", text)
     print(text)
-    print(f"wrote {out / 'runs.csv'}, {out / 'curves.png'} and {out / 'summary.md'}", file=sys.stderr)
+    print(
+        f"wrote {out / 'runs.csv'}, {out / 'curves.png'}, {out / report.PROFILES_FILE} and {out / 'summary.md'}",
+        file=sys.stderr,
+    )
 
 
 class _NoProgress:
