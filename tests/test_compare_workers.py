@@ -21,8 +21,8 @@ from sb3_mc.cli.compare.report import read_rows
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the processes from /proc")
 
-# mc's runs take well under a second each, ppo's several seconds: 2 checkpoints per run
-BUDGET = ["--timesteps", "6000", "--eval-every", "3000", "--eval-episodes", "2"]
+# mc on one Gymnasium env (a DummyVecEnv; see ONE_ENV): about a second a run, long enough to be killed in one
+BUDGET = ["--timesteps", "40000", "--eval-every", "20000", "--eval-episodes", "2"]
 RETRY_LINE = re.compile(r"^(\w[\w-]*) seed (\d+): its worker process died \(killed by SIGKILL\); running it again$")
 
 
@@ -52,19 +52,21 @@ def run_keys(rows: list[dict]) -> dict[tuple[str, int], list[int]]:
 
 
 def test_a_worker_killed_mid_run_costs_nothing_the_run_is_retried(tmp_path):
+    config = tmp_path / "one_env.yaml"
+    config.write_text("mc:\n  n_envs: 1\n")
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "sb3_mc", "compare", "--env", ENV, "--algos", "mc", "ppo", "--seeds", "2"]
+    command = [sys.executable, "-m", "sb3_mc", "compare", "--env", ENV, "--algos", "mc", "--seeds", "4"]
     process = subprocess.Popen(
-        [*command, *BUDGET, "--workers", "2", "--out", str(out), "--no-progress"],
+        [*command, *BUDGET, "--config", str(config), "--workers", "2", "--out", str(out), "--no-progress"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         start_new_session=True,
     )
     try:
-        # the runs go mc 0, mc 1, ppo 0, ppo 1: once both mc runs are written, both workers are in a ppo run
+        # the runs go seeds 0 and 1, then 2 and 3: once two runs are written, both workers are in one of the others
         deadline = time.monotonic() + 180
         while data_rows(out / "runs.csv") < 4 and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+            time.sleep(0.02)
         assert data_rows(out / "runs.csv") == 4 and process.poll() is None, process.stderr.read().decode()
         workers = worker_processes(process.pid)
         assert len(workers) == 2
@@ -79,22 +81,24 @@ def test_a_worker_killed_mid_run_costs_nothing_the_run_is_retried(tmp_path):
     assert process.returncode == 0, err
     retried = [RETRY_LINE.match(line) for line in err.splitlines() if "its worker process died" in line]
     assert len(retried) == 1 and retried[0] is not None, err
-    assert retried[0].group(1) == "ppo" and "failed" not in err
+    assert retried[0].group(1) == "mc" and "failed" not in err
     killed_seed = int(retried[0].group(2))
+    assert killed_seed in (2, 3)
 
     rows = read_rows(out / "runs.csv")
     keys = run_keys(rows)
-    assert sorted(keys) == [("mc", 0), ("mc", 1), ("ppo", 0), ("ppo", 1)]
-    assert all(len(steps) == 2 for steps in keys.values()) and keys[("ppo", 0)] == keys[("ppo", 1)]
+    assert sorted(keys) == [("mc", seed) for seed in range(4)]
+    assert all(steps == [20000, 40000] for steps in keys.values())
     summary = (out / "summary.md").read_text()
-    assert "| mc | 2/2 |" in summary and "| ppo | 2/2 |" in summary and "## Errors" not in summary
+    assert "| mc | 4/4 |" in summary and "## Errors" not in summary
     assert "## Errors" not in stdout.decode()
 
     # the retried run is whole and the very run: the rows of the same seed run in this process
     reference = tmp_path / "reference"
-    assert compare(reference, "--env", ENV, "--algos", "ppo", "--seeds", "2", *BUDGET, "--workers", "1") == 0
+    only = ["--seeds", str(killed_seed + 1), "--config", str(config), "--workers", "1"]
+    assert compare(reference, "--env", ENV, "--algos", "mc", *BUDGET, *only) == 0
     expected = [row for row in read_rows(reference / "runs.csv") if row["seed"] == killed_seed]
-    assert same_rows([row for row in rows if (row["algo"], row["seed"]) == ("ppo", killed_seed)], expected)
+    assert same_rows([row for row in rows if row["seed"] == killed_seed], expected)
 
 
 def test_a_run_whose_worker_dies_again_is_reported_failed_once_and_the_others_kept(tmp_path, capsys):

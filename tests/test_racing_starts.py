@@ -58,16 +58,17 @@ def test_during_its_warm_up_racing_learns_exactly_what_uniform_starts_learn():
 
 
 def test_after_its_warm_up_racing_gives_the_close_races_more_starts():
-    # Cell 10, (2, 2): LEFT (optimal at gamma 0.999) and UP are the closest pair of the 4x3 world; RIGHT and DOWN
-    # are far below. Uniform starts give the four about the same number of returns; racing gives the close ones more.
+    # The close races of the 4x3 world at gamma 0.999: UP against LEFT in cell 6, (1, 2), beside the -1, and LEFT
+    # against DOWN in cell 11, (2, 3), below it. Uniform starts give every non-greedy pair about the same number of
+    # episodes; racing gives those several times as many, and the pairs far below their greedy action fewer.
     counts = {}
     for rule in ("uniform", "racing"):
         m = model(rule)
         m.learn(300_000)
-        counts[rule] = m.visit_counts[10].copy()
-    assert counts["racing"][LEFT] > 1.5 * counts["uniform"][LEFT]
-    assert counts["racing"][UP] > 1.5 * counts["uniform"][UP]
-    assert counts["racing"][RIGHT] < counts["uniform"][RIGHT]
+        counts[rule] = m.visit_counts.copy()
+    uniform, racing = counts["uniform"], counts["racing"]
+    assert racing[6, LEFT] > 3 * uniform[6, LEFT] and racing[11, DOWN] > 3 * uniform[11, DOWN]
+    assert np.all(racing[0, [UP, DOWN, LEFT]] < 0.75 * uniform[0, [UP, DOWN, LEFT]])  # RIGHT is greedy in cell 0
 
 
 def test_every_start_pair_keeps_a_share_of_the_starts():
