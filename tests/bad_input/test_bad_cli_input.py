@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from cli_helpers import FOREIGN_ENV, one_error_line, run_cli
+from doc_shell import run_command
 
 from sb3_mc.cli import main
 
@@ -198,7 +199,7 @@ ROWS: list[tuple[str, str]] = [
     (f"{CMP} --out c34 --config gamma_bool.yaml", "config gamma must be a number in (0, 1], got True"),
 ]
 
-# Rows that also run as real `python -m sb3_mc` commands (a fresh process each, stderr as a user sees it).
+# Rows that also run as `python -m sb3_mc` commands (started as a fresh process would, stderr as a user sees it).
 REAL = [
     f"{GRID} --save /proc/sb3-mc/model",
     f"""{LAKE} --env-kwargs '{{"map_name": "nope"}}'""",
@@ -294,7 +295,7 @@ def worker_env() -> dict[str, str]:
 
 
 def run_rows(ws: Path, rows: list[list[str]]) -> dict[str, dict]:
-    """Run the rows in WORKERS in-process runners and the REAL rows as `python -m sb3_mc`, all at once."""
+    """Run the rows in WORKERS in-process runners and, meanwhile, the REAL rows as `python -m sb3_mc` commands."""
     chunks = [rows[i::WORKERS] for i in range(WORKERS)]
     runners = [
         subprocess.Popen(
@@ -307,27 +308,16 @@ def run_rows(ws: Path, rows: list[list[str]]) -> dict[str, dict]:
         )
         for chunk in chunks
     ]
-    real = {
-        line: subprocess.Popen(
-            [sys.executable, "-m", "sb3_mc", *shlex.split(line)],
-            cwd=ws,
-            env=worker_env(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for line in REAL
-    }
     results: dict[str, dict] = {}
+    for line in REAL:  # while the runners run: each as a fresh `python -m sb3_mc` would (doc_shell.run_command)
+        code, out, err = run_command(["python", "-m", "sb3_mc", *shlex.split(line)], env=worker_env(), folder=str(ws))
+        results[f"real: {line}"] = {"code": code, "stdout": out, "stderr": err}
     for runner in runners:
         out, err = runner.communicate(timeout=TIMEOUT)
         assert runner.returncode == 0, err
         for line in out.splitlines():
             result = json.loads(line)
             results[shlex.join(result["argv"])] = result
-    for line, process in real.items():
-        out, err = process.communicate(timeout=TIMEOUT)
-        results[f"real: {line}"] = {"code": process.returncode, "stdout": out, "stderr": err}
     return results
 
 
