@@ -11,6 +11,7 @@
 4. learn on a DummyVecEnv of Gymnasium envs against stepping that same VecEnv with random actions.
 
 Run: python bench/bench_mc_control.py  (add --quick for a short run)
+     python bench/bench_mc_control.py --skip goal textbook throughput dummy --start-rule racing --seeds 20
 """
 
 from __future__ import annotations
@@ -118,21 +119,24 @@ class ForGoodWatch(BaseCallback):
         return episodes < self.episodes
 
 
-def for_good_runs(seeds: int, n_envs: int, episodes: int) -> None:
+def for_good_runs(seeds: int, n_envs: int, episodes: int, start_rule: str = "uniform", first_seed: int = 0) -> None:
     env = envs.GridWorldEnv()
     solution = value_iteration(env, gamma=GAMMA)
     free = env.layout.start_states
     firsts, last_misses, cells = [], [], set()
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         vec = envs.GridWorldVecEnv(n_envs, seed=seed, exploring_starts=True)
-        model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed)
+        model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed, start_rule=start_rule)
         watch = ForGoodWatch(solution.policy, free, episodes)
         model.learn(10**10, callback=watch)
         firsts.append(watch.first)
         last_misses.append(watch.last_miss)
         cells.update(env.layout.cell(int(free[i])) for i in watch.late_misses)
     reached = [f for f in firsts if f is not None]
-    print(f"\n[1b] the same, runs of {episodes:,} episodes: optimal for good after (episodes)")
+    print(
+        f"\n[1b] the same, runs of {episodes:,} episodes, start_rule={start_rule!r}, seeds {first_seed}-"
+        f"{first_seed + seeds - 1}: optimal for good after (episodes)"
+    )
     print(f" first hit: {firsts}")
     print(f" last non-optimal check: {last_misses}")
     print(
@@ -224,13 +228,17 @@ def main() -> None:
     parser.add_argument("--textbook-to-optimum", action="store_true", help="run the textbook baseline to the optimum")
     parts = ["goal", "for-good", "textbook", "throughput", "dummy"]
     parser.add_argument("--skip", nargs="*", default=[], choices=parts)
+    parser.add_argument("--start-rule", default="uniform", choices=["uniform", "racing"], help="for the for-good runs")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds of the for-good runs (default 10, --quick 3)")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first seed of the for-good runs")
     args = parser.parse_args()
     warnings.simplefilter("ignore", UserWarning)
     seeds = 3 if args.quick else 10
     if "goal" not in args.skip:
         goal_runs(seeds, 64, budget=3_000_000)
     if "for-good" not in args.skip:
-        for_good_runs(seeds, 64, 20_000 if args.quick else 200_000)
+        episodes = 20_000 if args.quick else 200_000
+        for_good_runs(args.seeds or seeds, 64, episodes, args.start_rule, args.first_seed)
     rate = None
     if "throughput" not in args.skip:
         rate = throughput(1024, 1_000_000 if args.quick else 4_000_000, 3)
