@@ -122,6 +122,8 @@ class GridWorldVecEnv(NativeVecEnv):
         self._reward64 = self.layout.reward_of
         self._is_terminal = self.layout.is_terminal
         self._start_states = self.layout.start_states
+        self._is_start = np.zeros(self.layout.n_states, dtype=bool)
+        self._is_start[self._start_states] = True
 
     # ------------------------------------------------------------------------------------ the model
     @property
@@ -170,10 +172,15 @@ class GridWorldVecEnv(NativeVecEnv):
         starts = np.asarray(starts).reshape(-1)
         if indices.size != starts.size:
             raise ValueError(f"place: {indices.size} copies but {starts.size} starts")
-        if starts.dtype.kind not in "iu" or not np.isin(starts, self._start_states).all():
-            bad = starts[~np.isin(starts, self._start_states)] if starts.dtype.kind in "iu" else starts
-            self.layout.check_start_state(bad[0].item())  # raises, naming it and what is allowed
-        self._state[self._indices(indices.tolist())] = starts
+        n_states = self._is_start.size
+        inside = (starts >= 0) & (starts < n_states) if starts.dtype.kind in "iu" else np.zeros(starts.size, bool)
+        valid = inside.copy()
+        valid[inside] = self._is_start[starts[inside]]
+        if not valid.all():
+            self.layout.check_start_state(starts[~valid][0].item())  # raises, naming it and what is allowed
+        if indices.size and (indices.min() < -self.num_envs or indices.max() >= self.num_envs):
+            self._indices(indices.tolist())  # raises, naming the index out of range
+        self._state[indices] = starts
         return self._state.copy()
 
     def _last_action(self, index: int) -> int | None:

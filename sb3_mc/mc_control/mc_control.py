@@ -198,7 +198,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         assert racing is not None and self.env is not None  # only called with racing on
         copies = np.flatnonzero(at_start)
         if self._episodes_seen >= racing.warm_up:
-            new_states, first = racing.choose(copies.size, self._q, self._greedy, self._rng)
+            new_states, first = racing.choose(copies.size, self._q, self._greedy, self._rng, self._n_updates)
             env = cast(Any, self.env)  # a NativeVecEnv, which can place its copies (checked by _on_learn_start)
             self._last_obs = env.place(copies, new_states + self.indexer.offset)
             states[copies] = new_states

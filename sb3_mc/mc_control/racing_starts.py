@@ -26,6 +26,8 @@ __all__ = ["RacingStarts", "UNIFORM_SHARE", "WARM_UP_PER_PAIR"]
 UNIFORM_SHARE = 0.35
 #: Episodes per start pair (start states x actions) before racing begins; until then every start is uniform.
 WARM_UP_PER_PAIR = 150
+#: The closest races after each update that the starts until the next one are chosen among.
+CANDIDATES = 64
 
 
 class RacingStarts:
@@ -47,6 +49,8 @@ class RacingStarts:
         self.weighted_squares = np.zeros(size)
         self.in_flight = np.zeros(size)
         self.running = np.zeros(0, dtype=np.int64)  # the start pair of each copy's running episode (-1: none)
+        self._spread: tuple[np.ndarray, np.ndarray] | None = None
+        self._races: tuple | None = None  # (update, the race candidates and what their z is made of)
         self._states = np.repeat(self.start_states, n_actions)
         self._actions = np.tile(np.arange(n_actions), self.start_states.size)
         self._pairs = self._states * n_actions + self._actions
@@ -74,6 +78,26 @@ class RacingStarts:
         self.squared_weights += weight * weight * counts
         self.weighted_sums += weight * np.bincount(keys, weights=returns, minlength=size)
         self.weighted_squares += weight * np.bincount(keys, weights=returns * returns, minlength=size)
+        self._spread = None  # `choose` works the variances out again
+
+    def _variances(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each pair's weighted return variance and effective number of returns, (sum w)**2 / sum w**2.
+
+        Worked out once after each `record` (they change only there); pairs with fewer than 2 returns get the
+        largest variance seen.
+        """
+        spread = getattr(self, "_spread", None)
+        if spread is None:
+            w = self.weights
+            seen = self.counts >= 2
+            means = np.divide(self.weighted_sums, w, out=np.zeros_like(w), where=w > 0)
+            variances = np.divide(self.weighted_squares, w, out=np.zeros_like(w), where=w > 0) - means**2
+            prior = float(variances[seen].max()) if seen.any() else 1.0
+            variances = np.where(seen, np.maximum(variances, 1e-12), max(prior, 1e-12))
+            squared = self.squared_weights
+            returns_in = np.divide(w * w, squared, out=np.zeros_like(w), where=squared > 0)
+            spread = self._spread = (variances, returns_in)
+        return spread
 
     def started(self, copies: np.ndarray, states: np.ndarray, actions: np.ndarray, n_envs: int) -> None:
         """The episodes of `copies` begin with these pairs: the pairs their previous episodes began with are done."""
@@ -89,42 +113,61 @@ class RacingStarts:
         self.running[copies] = pairs
 
     def choose(
-        self, count: int, q: np.ndarray, greedy: np.ndarray, rng: np.random.Generator
+        self, count: int, q: np.ndarray, greedy: np.ndarray, rng: np.random.Generator, version: int = -1
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Start states and first actions of `count` new episodes, from Q (states x actions) and the greedy actions."""
-        w = self.weights
-        seen = self.counts >= 2
-        means = np.divide(self.weighted_sums, w, out=np.zeros_like(w), where=w > 0)
-        variances = np.divide(self.weighted_squares, w, out=np.zeros_like(w), where=w > 0) - means**2
-        prior = float(variances[seen].max()) if seen.any() else 1.0  # pairs with fewer than 2 returns
-        variances = np.where(seen, np.maximum(variances, 1e-12), max(prior, 1e-12))
-        # the effective number of returns of a weighted average, (sum w)**2 / sum w**2, and the starts in flight
-        returns_in = np.divide(w * w, self.squared_weights, out=np.zeros_like(w), where=self.squared_weights > 0)
-        effective = np.maximum(returns_in + self.in_flight, 1.0)
-        flat_q = q.reshape(-1)
-        greedy_pairs = self._states * self.n_actions + greedy[self._states]
-        pairs = self._pairs
-        gap = flat_q[greedy_pairs] - flat_q[pairs]
-        greedy_part = variances[greedy_pairs] / effective[greedy_pairs]
-        var, n = variances[pairs], effective[pairs]
-        z = gap / np.sqrt(var / n + greedy_part)
-        races = np.flatnonzero(pairs != greedy_pairs)  # the greedy pair itself is no race
-        picked = rng.integers(0, pairs.size, count)  # the uniform share keeps these
+        """Start states and first actions of `count` new episodes, from Q (states x actions) and the greedy actions.
+
+        `version` names the update Q and the statistics are at: while it stays the same, only the races that
+        were the closest after it (`CANDIDATES`, at least 4 per start) are looked at again, with the starts in
+        flight as they are now (-1: look at every pair).
+        """
+        races = self._candidates(q, greedy, version, 4 * count)
+        picked = rng.integers(0, self._pairs.size, count)  # the uniform share keeps these
         racing = np.flatnonzero(rng.random(count) >= UNIFORM_SHARE)
-        if races.size and racing.size:
-            picked[racing] = self._allot(racing.size, races, z, gap, var, n, greedy_part)
+        if races is not None and racing.size:
+            index, gap, var, rest_var, pairs, greedy_pairs = races
+            n = np.maximum(self._returns_in_pairs[index] + self.in_flight[pairs], 1.0)
+            rest = rest_var / np.maximum(self._returns_in_greedy[index] + self.in_flight[greedy_pairs], 1.0)
+            z = gap / np.sqrt(var / n + rest)
+            picked[racing] = index[self._allot(racing.size, z, gap, var, n, rest)]
         return self._states[picked], self._actions[picked]
+
+    def _candidates(self, q: np.ndarray, greedy: np.ndarray, version: int, least: int) -> tuple | None:
+        """The closest races after update `version` (None: there is none), with the parts of their z that change
+        only at updates."""
+        cached = getattr(self, "_races", None)
+        if cached is not None and cached[0] == version >= 0 and cached[1] >= least:
+            return cached[2]
+        variances, returns_in = self._variances()
+        flat_q = q.reshape(-1)
+        pairs = self._pairs
+        greedy_pairs = self._states * self.n_actions + greedy[self._states]
+        gap = flat_q[greedy_pairs] - flat_q[pairs]
+        rest_var = variances[greedy_pairs]
+        var = variances[pairs]
+        n = np.maximum(returns_in[pairs] + self.in_flight[pairs], 1.0)
+        rest = rest_var / np.maximum(returns_in[greedy_pairs] + self.in_flight[greedy_pairs], 1.0)
+        z = gap / np.sqrt(var / n + rest)
+        index = np.flatnonzero(pairs != greedy_pairs)  # the greedy pair itself is no race
+        size = max(CANDIDATES, least)
+        if index.size > size:
+            index = index[np.argpartition(z[index], size - 1)[:size]]
+        races = None
+        if index.size:
+            self._returns_in_pairs, self._returns_in_greedy = returns_in[pairs], returns_in[greedy_pairs]
+            races = (index, gap[index], var[index], rest_var[index], pairs[index], greedy_pairs[index])
+        self._races = (version, size, races)
+        return races
 
     @staticmethod
     def _allot(
-        count: int, races: np.ndarray, z: np.ndarray, gap: np.ndarray, var: np.ndarray, n: np.ndarray, rest: np.ndarray
+        count: int, z: np.ndarray, gap: np.ndarray, var: np.ndarray, n: np.ndarray, rest: np.ndarray
     ) -> np.ndarray:
-        """One start after the other at the race of lowest z, each start counted in flight before the next."""
-        if races.size > count:  # only the `count` lowest can be reached
-            races = races[np.argpartition(z[races], count - 1)[:count]]
-        heap = [(float(z[i]), int(i)) for i in races]
+        """One start after the other at the race of lowest z, each start counted in flight before the next
+        (positions in the arrays given)."""
+        heap = [(float(value), i) for i, value in enumerate(z.tolist())]
         heapq.heapify(heap)
-        extra = dict.fromkeys(races.tolist(), 0)
+        extra = np.zeros(z.size)
         out = np.empty(count, dtype=np.int64)
         for k in range(count):
             _, i = heapq.heappop(heap)
