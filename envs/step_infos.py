@@ -8,7 +8,7 @@ reads the list. A learner that reads the arrays (`StepInfos.finished`) never bui
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +16,7 @@ import numpy as np
 
 from envs.running_info import RUNNING_INFO
 
-__all__ = ["FinishedEpisodes", "StepInfos"]
+__all__ = ["FinishedEpisodes", "StepInfos", "build_before_use"]
 
 
 @dataclass(frozen=True)
@@ -91,27 +91,44 @@ class StepInfos(list):
             list.__setitem__(self, i, finished.info(j))
 
 
-def _building(name: str) -> Callable[..., Any]:
-    method = getattr(list, name)
+def build_before_use(cls: type[Any], names: Iterable[str], pending: Callable[[Any], bool]) -> None:
+    """Make each of the methods `names` of `cls`'s base container call `self.build()` first while `pending(self)`.
 
-    def built_first(self: StepInfos, *args: Any, **kwargs: Any) -> Any:
-        if not getattr(self, "built", True):  # (unpickling fills the list before it sets the attributes)
-            self.build()
-        for other in args:  # list methods read another list's items directly: build that one too
-            if isinstance(other, StepInfos) and not other.built:
-                other.build()
-        return method(self, *args, **kwargs)
+    For the containers here that hold records until they are read: every way of reading or changing them sees
+    the built items. An argument of the same class (list methods read another list's items directly) is built
+    too. A name the base container lacks is skipped.
 
-    built_first.__name__ = name
-    built_first.__doc__ = method.__doc__
-    return built_first
+    :param cls: the container class, a subclass of list or deque with a `build()` method
+    :param names: the methods to wrap
+    :param pending: whether an instance still has something to build (False while it is half-made: unpickling
+        fills the container before it sets the attributes)
+    """
+    base = cls.__mro__[1]
+    for name in names:
+        if not hasattr(base, name):
+            continue
+        method = getattr(base, name)
+
+        def built_first(self: Any, *args: Any, _method: Callable[..., Any] = method, **kwargs: Any) -> Any:
+            if pending(self):
+                self.build()
+            for other in args:
+                if isinstance(other, cls) and pending(other):
+                    other.build()
+            return _method(self, *args, **kwargs)
+
+        built_first.__name__ = name
+        built_first.__doc__ = method.__doc__
+        setattr(cls, name, built_first)
 
 
-for _name in (
-    "__getitem__", "__iter__", "__reversed__", "__contains__", "__eq__", "__ne__", "__lt__", "__le__", "__gt__",
-    "__ge__", "__repr__", "__add__", "__mul__", "__rmul__", "__iadd__", "__imul__", "__setitem__", "__delitem__",
-    "__reduce_ex__", "__copy__", "index", "count", "copy", "append", "extend", "insert", "pop", "remove", "reverse",
-    "sort", "clear",
-):  # fmt: skip
-    if hasattr(list, _name):
-        setattr(StepInfos, _name, _building(_name))
+build_before_use(
+    StepInfos,
+    (
+        "__getitem__", "__iter__", "__reversed__", "__contains__", "__eq__", "__ne__", "__lt__", "__le__", "__gt__",
+        "__ge__", "__repr__", "__add__", "__mul__", "__rmul__", "__iadd__", "__imul__", "__setitem__", "__delitem__",
+        "__reduce_ex__", "__copy__", "index", "count", "copy", "append", "extend", "insert", "pop", "remove",
+        "reverse", "sort", "clear",
+    ),
+    lambda infos: not getattr(infos, "built", True),
+)  # fmt: skip

@@ -9,10 +9,9 @@ many episodes end in it.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
 from typing import Any
 
-from envs.step_infos import FinishedEpisodes
+from envs.step_infos import FinishedEpisodes, build_before_use
 
 __all__ = ["EpisodeInfoBuffer"]
 
@@ -51,24 +50,13 @@ class EpisodeInfoBuffer(deque):
             skip = 0
 
 
-def _building(name: str) -> Callable[..., Any]:
-    method = getattr(deque, name)
-
-    def built_first(self: EpisodeInfoBuffer, *args: Any, **kwargs: Any) -> Any:
-        if getattr(self, "_records", None):  # (a copy or unpickling fills the deque before it sets the attributes)
-            self.build()
-        return method(self, *args, **kwargs)
-
-    built_first.__name__ = name
-    built_first.__doc__ = method.__doc__
-    return built_first
-
-
-for _name in (
-    "__getitem__", "__iter__", "__reversed__", "__contains__", "__len__", "__eq__", "__ne__", "__lt__", "__le__",
-    "__gt__", "__ge__", "__repr__", "__add__", "__mul__", "__rmul__", "__iadd__", "__imul__", "__setitem__",
-    "__delitem__", "__reduce__", "__reduce_ex__", "__copy__", "index", "count", "copy", "append", "appendleft",
-    "extend", "extendleft", "insert", "pop", "popleft", "remove", "reverse", "rotate", "clear",
-):  # fmt: skip
-    if hasattr(deque, _name):
-        setattr(EpisodeInfoBuffer, _name, _building(_name))
+build_before_use(
+    EpisodeInfoBuffer,
+    (
+        "__getitem__", "__iter__", "__reversed__", "__contains__", "__len__", "__eq__", "__ne__", "__lt__", "__le__",
+        "__gt__", "__ge__", "__repr__", "__add__", "__mul__", "__rmul__", "__iadd__", "__imul__", "__setitem__",
+        "__delitem__", "__reduce__", "__reduce_ex__", "__copy__", "index", "count", "copy", "append", "appendleft",
+        "extend", "extendleft", "insert", "pop", "popleft", "remove", "reverse", "rotate", "clear",
+    ),
+    lambda buffer: bool(getattr(buffer, "_records", None)),
+)  # fmt: skip
