@@ -53,6 +53,7 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
     ("docs/compare.md", 1): [
         ("--seeds 3 --timesteps 300000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1")
     ],
+    ("docs/compare.md", 4): [("--timesteps 2000", "--timesteps 1000"), ("--eval-every 1000", "--eval-every 500")],
     ("docs/compare.md", 2): [
         ("--seeds 5 --timesteps 200000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1"),
         ("--seeds 8 --timesteps 200000", "--seeds 2 --timesteps 2000 --eval-every 1000 --workers 1"),
