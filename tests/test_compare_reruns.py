@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import matplotlib.figure
@@ -253,20 +254,24 @@ def test_an_interrupted_rerun_keeps_the_runs_that_finished(earlier, monkeypatch,
 
 
 # ------------------------------------------------------------------------------------------------ Ctrl-C
-def session_processes(session: int) -> list[int]:
-    """The live (not zombie) processes of a session, from /proc."""
-    found = []
+def live_processes() -> Iterator[tuple[int, list[str], bytes]]:
+    """(pid, the fields of /proc/pid/stat after the command's name, the command line) of each live process."""
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
         try:
             stat = Path(f"/proc/{entry}/stat").read_text()
+            command = Path(f"/proc/{entry}/cmdline").read_bytes()
         except OSError:
             continue
-        state, _, _, sid = stat.rsplit(")", 1)[1].split()[:4]
-        if int(sid) == session and state != "Z":
-            found.append(int(entry))
-    return found
+        fields = stat.rsplit(")", 1)[1].split()
+        if fields[0] != "Z":  # not a zombie
+            yield int(entry), fields, command
+
+
+def session_processes(session: int) -> list[int]:
+    """The live (not zombie) processes of a session, from /proc."""
+    return [pid for pid, fields, _ in live_processes() if int(fields[3]) == session]
 
 
 def data_rows(path: Path) -> int:

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from dying_env_package import DYING_SEED
 from test_compare import ENV, FOREIGN_ENV, compare, same_rows
-from test_compare_reruns import data_rows, session_processes
+from test_compare_reruns import data_rows, live_processes, session_processes
 
 from sb3_mc.cli.compare.report import read_rows
 
@@ -28,19 +28,7 @@ RETRY_LINE = re.compile(r"^(\w[\w-]*) seed (\d+): its worker process died \(kill
 
 def worker_processes(parent: int) -> list[int]:
     """The pool's worker processes of a compare process: its children started by multiprocessing's spawn."""
-    found = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            stat = Path(f"/proc/{entry}/stat").read_text()
-            command = Path(f"/proc/{entry}/cmdline").read_bytes()
-        except OSError:
-            continue
-        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
-        if int(ppid) == parent and state != "Z" and b"spawn_main" in command:
-            found.append(int(entry))
-    return found
+    return [pid for pid, fields, command in live_processes() if int(fields[1]) == parent and b"spawn_main" in command]
 
 
 def run_keys(rows: list[dict]) -> dict[tuple[str, int], list[int]]:

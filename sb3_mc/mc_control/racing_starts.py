@@ -125,9 +125,9 @@ class RacingStarts:
         picked = rng.integers(0, self._pairs.size, count)  # the uniform share keeps these
         racing = np.flatnonzero(rng.random(count) >= UNIFORM_SHARE)
         if races is not None and racing.size:
-            index, gap, var, rest_var, pairs, greedy_pairs = races
-            n = np.maximum(self._returns_in_pairs[index] + self.in_flight[pairs], 1.0)
-            rest = rest_var / np.maximum(self._returns_in_greedy[index] + self.in_flight[greedy_pairs], 1.0)
+            index, gap, var, rest_var, pairs, greedy_pairs, returns_in, greedy_returns_in = races
+            n = np.maximum(returns_in + self.in_flight[pairs], 1.0)
+            rest = rest_var / np.maximum(greedy_returns_in + self.in_flight[greedy_pairs], 1.0)
             z = gap / np.sqrt(var / n + rest)
             picked[racing] = index[self._allot(racing.size, z, gap, var, n, rest)]
         return self._states[picked], self._actions[picked]
@@ -154,8 +154,10 @@ class RacingStarts:
             index = index[np.argpartition(z[index], size - 1)[:size]]
         races = None
         if index.size:
-            self._returns_in_pairs, self._returns_in_greedy = returns_in[pairs], returns_in[greedy_pairs]
-            races = (index, gap[index], var[index], rest_var[index], pairs[index], greedy_pairs[index])
+            races = (
+                index, gap[index], var[index], rest_var[index], pairs[index], greedy_pairs[index],
+                returns_in[pairs[index]], returns_in[greedy_pairs[index]],
+            )  # fmt: skip
         self._races = (version, size, races)
         return races
 
