@@ -177,6 +177,20 @@ class GridWorldEnv(gym.Env):
             self.render()
         return self.s, {"prob": 1.0}
 
+    def placeable_starts(self) -> np.ndarray:
+        """The free, non-terminal cells: where `place_start` and `reset(options={"start": ...})` can start."""
+        return self.layout.start_states.copy()
+
+    def place_start(self, start: Any) -> int:
+        """Put the robot in cell `start` now, for an episode that has just been reset (a learner that chooses its
+        starts after a VecEnv's own reset, which takes no options); the new observation.
+
+        :param start: a free, non-terminal cell index (a ValueError names what is allowed otherwise)
+        """
+        self.s = self.layout.check_start_state(start)
+        self.lastaction = None
+        return self.s
+
     def step(self, action: Any) -> tuple[int, float, bool, bool, dict]:
         a = check_action(action)
         if self._is_terminal.item(self.s):

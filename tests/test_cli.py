@@ -39,6 +39,18 @@ def test_train_prints_the_policy_beside_the_optimum_and_saves(trained, capsys):
     assert list(model.greedy_policy[[0, 1, 2, 4, 6, 8, 9, 10, 11]]) == [1, 1, 1, 0, 0, 0, 3, 3, 3]
 
 
+def test_train_with_racing_starts_places_the_starts_of_a_dummy_vec_env(tmp_path):
+    path = tmp_path / "racing"
+    args = ["--env", "FrozenLake-v1", "--n-envs", "4", "--timesteps", "40000", "--gamma", "0.99", "--seed", "0"]
+    assert main(["train", *args, "--start-rule", "racing", "--save", str(path), "--no-progress"]) == 0
+    model = MonteCarloControl.load(path)
+    assert model.start_rule == "racing"
+    # no warning (pytest would raise it): the copies of the DummyVecEnv could be placed. About 2,900 episodes:
+    # FrozenLake's 11 start cells x 4 actions x 150 make the warm-up 6,600, so the racing statistics, saved with
+    # the model, hold every return so far
+    assert model._racing.counts.sum() == model.visit_counts.sum() > 0
+
+
 def test_show_prints_text_and_writes_a_png(trained, tmp_path, capsys):
     png = tmp_path / "show.png"
     assert main(["show", trained, "--png", str(png)]) == 0

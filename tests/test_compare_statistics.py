@@ -25,14 +25,13 @@ def test_iqm_of_four_and_eight_values_is_the_mean_of_the_middle_half():
         assert st.iqm(values) == pytest.approx(trim_mean(values, 0.25))  # n a multiple of 4: as rliable
 
 
-def test_iqm_weighs_the_values_that_straddle_a_quartile_in_part():
-    # n = 5: each value holds 1/5; [0.25, 0.75] takes 0.15 of the 2nd, all of the 3rd, 0.15 of the 4th
-    assert st.iqm([100, 0, 6, 1, 5]) == pytest.approx(0.3 * 1 + 0.4 * 5 + 0.3 * 6)  # 4.1
-    assert trim_mean([100, 0, 6, 1, 5], 0.25) == pytest.approx(4.0)  # scipy: the middle 3, equally
-    # n = 6: 1/12 of the 2nd and the 5th, all of the 3rd and 4th: weights 1/6, 1/3, 1/3, 1/6
-    assert st.iqm([0, 6, 12, 18, 24, 30]) == pytest.approx(6 / 6 + 12 / 3 + 18 / 3 + 24 / 6)  # 15
-    # n = 3: weights 1/6, 2/3, 1/6
-    assert st.iqm([0, 3, 12]) == pytest.approx(0 / 6 + 3 * 2 / 3 + 12 / 6)  # 4
+def test_iqm_of_other_counts_drops_a_quarter_rounded_down_at_each_end_as_rliable():
+    assert st.iqm([100, 0, 6, 1, 5]) == 4.0  # n = 5: one dropped at each end, (1 + 5 + 6) / 3
+    assert st.iqm([0, 6, 12, 18, 24, 30]) == 15.0  # n = 6: one at each end, (6 + 12 + 18 + 24) / 4
+    assert st.iqm([0, 3, 12]) == 5.0  # n = 3: none dropped, the mean
+    assert st.iqm([9, 0, 1, 2, 3, 4, 5, 6, 7, 1000]) == 4.5  # n = 10 (the docs' run): the middle 6, (2 + ... + 7) / 6
+    for values in ([100, 0, 6, 1, 5], [0, 6, 12, 18, 24, 30], [0, 3, 12], [9, 0, 1, 2, 3, 4, 5, 6, 7, 1000]):
+        assert st.iqm(values) == pytest.approx(trim_mean(values, 0.25))
 
 
 def test_iqm_leaves_nan_out_and_takes_an_axis_and_infinities():
@@ -108,7 +107,7 @@ def test_performance_profile_at_given_taus():
 def test_curve_bands_resample_whole_seeds():
     values = np.array([[1.0, 5.0, math.nan], [2.0, 5.0, math.nan], [3.0, 5.0, math.nan]])
     line, low, high = st.curve_bands(values)
-    np.testing.assert_allclose(line[:2], [2.0, 5.0])  # IQM of (1, 2, 3): 1/6 + 4/3 + 1/2
+    np.testing.assert_allclose(line[:2], [2.0, 5.0])  # IQM of (1, 2, 3): fewer than 4 values, the mean
     assert low[0] < 2.0 < high[0] and low[1] == high[1] == 5.0 and np.isnan(line[2:]).all()
 
 

@@ -1,13 +1,15 @@
-"""MonteCarloControl's racing exploring starts (start_rule="racing") and GridWorldVecEnv.place."""
+"""MonteCarloControl's racing exploring starts (start_rule="racing"), GridWorldVecEnv.place and place_start."""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from mc_control_helpers import FREE_4X3
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecCheckNan, VecMonitor
 
 from envs import GridWorldVecEnv
-from sb3_mc import MonteCarloControl
+from sb3_mc import ExploringStarts, MonteCarloControl
 from sb3_mc.common.hyperparameters import HyperparameterError
 from sb3_mc.mc_control.racing_starts import UNIFORM_SHARE, WARM_UP_PER_PAIR, RacingStarts
 
@@ -83,9 +85,63 @@ def test_every_start_pair_keeps_a_share_of_the_starts():
     assert abs(np.mean(actions == 0) - UNIFORM_SHARE / 4) < 0.01  # greedy pairs start only from the uniform share
 
 
+def grid_worlds(n: int, wrapped: bool) -> list:
+    """Makers of 4x3 worlds with exploring starts: the grid world's own, or FrozenLake-style through the wrapper."""
+    if wrapped:
+        return [lambda: ExploringStarts(gym.make("GridWorld4x3-v0")) for _ in range(n)]
+    return [lambda: gym.make("GridWorld4x3-v0", exploring_starts=True) for _ in range(n)]
+
+
+def test_racing_places_the_copies_of_sb3_vec_envs_of_wrapped_envs_and_of_grid_worlds():
+    # a DummyVecEnv and a SubprocVecEnv of ExploringStarts envs are placed copy by copy, with the same choices
+    tables = {}
+    for kind in ("dummy", "subproc"):
+        fns = grid_worlds(4, wrapped=True)
+        env = DummyVecEnv(fns) if kind == "dummy" else SubprocVecEnv(fns, start_method="fork")
+        env.seed(0)
+        m = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=0, start_rule="racing")
+        m.learn(80_000)  # about 6,500 episodes: 1,100 past the warm-up
+        env.close()
+        tables[kind] = m.q_table, m.visit_counts
+        assert type(m._placer).__name__ == "_WrapperPlacer" and m._episodes_seen > m._racing.warm_up
+    np.testing.assert_array_equal(tables["dummy"][0], tables["subproc"][0])
+    np.testing.assert_array_equal(tables["dummy"][1], tables["subproc"][1])
+    # so are grid worlds with their own exploring starts, inside a VecMonitor or not: 2,800 episodes past the
+    # warm-up give the close race of cell 11 (LEFT against DOWN) 1.8 times the episodes uniform starts give it
+    counts = {}
+    for rule in ("uniform", "racing"):
+        env = VecMonitor(DummyVecEnv(grid_worlds(4, wrapped=False)))
+        env.seed(0)
+        m = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=0, start_rule=rule)
+        m.learn(100_000)
+        counts[rule] = m.visit_counts
+    assert counts["racing"][11, DOWN] > 1.5 * counts["uniform"][11, DOWN]
+
+
+def test_place_start_puts_a_just_reset_env_in_a_start_and_refuses_any_other():
+    for env in (ExploringStarts(gym.make("FrozenLake-v1")), gym.make("GridWorld4x3-v0").unwrapped):
+        env.reset(seed=0)
+        starts = env.placeable_starts()
+        assert env.place_start(int(starts[-1])) == starts[-1] and env.unwrapped.s == starts[-1]
+    lake = ExploringStarts(gym.make("FrozenLake-v1"))
+    lake.reset(seed=0)
+    with pytest.raises(ValueError, match=r"start state 5 is not one of this wrapper's start states; allowed: \[0, 1"):
+        lake.place_start(5)  # a hole
+    world = gym.make("GridWorld4x3-v0").unwrapped
+    world.reset(seed=0)
+    with pytest.raises(ValueError, match=r"start state 3 is not a free, non-terminal cell index; allowed: \[0, 1"):
+        world.place_start(3)
+    assert world.s == 8  # where it was reset: the bottom-left cell
+
+
 def test_an_env_that_cannot_place_its_copies_warns_once_and_keeps_uniform_starts():
-    racing = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=0, start_rule="racing")
-    uniform = MonteCarloControl("TabularPolicy", "GridWorld4x3-v0", gamma=GAMMA, seed=0)
+    def unknown_wrapper() -> VecCheckNan:  # a VecEnvWrapper sb3-mc does not know: it might change observations
+        return VecCheckNan(DummyVecEnv(grid_worlds(1, wrapped=False)))
+
+    racing = MonteCarloControl("TabularPolicy", unknown_wrapper(), gamma=GAMMA, seed=0, start_rule="racing")
+    uniform = MonteCarloControl("TabularPolicy", unknown_wrapper(), gamma=GAMMA, seed=0)
+    for m in (racing, uniform):
+        m.env.seed(0)
     with pytest.warns(UserWarning, match="start_rule='racing' needs a VecEnv that can put its copies in chosen"):
         racing.learn(2_000)
     uniform.learn(2_000)

@@ -99,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--every-visit", action="store_true", help="every-visit instead of first-visit returns")
     train.add_argument("--no-exploring-starts", action="store_true", help="start where the env starts")
     train.add_argument(
+        "--start-rule",
+        choices=("uniform", "racing"),
+        default=None,
+        help="mc: where exploring starts start (default uniform; racing: where the doubt is)",
+    )
+    train.add_argument(
         "--policy", default=None, help="mc-prediction: 'optimal' (by DP, the default), 'random', or a saved mc model"
     )
     train.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs")

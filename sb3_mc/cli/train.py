@@ -164,6 +164,8 @@ def _check_train_options(args: argparse.Namespace) -> None:
             "--epsilon is for --algo mc or mc-off-policy (epsilon-soft behaviour); mc-prediction follows the given "
             "--policy"
         )
+    if args.start_rule is not None and args.algo != "mc":
+        raise CliError(f"--start-rule is for --algo mc (exploring starts of control), not --algo {args.algo}")
     if args.alpha is not None and args.recency is not None:
         raise CliError(
             "--alpha (a constant step size) and --recency (the weights of sample averages) exclude each other; give one"
@@ -199,7 +201,7 @@ def make_model(args: argparse.Namespace, vec_env: Any, target: Any = None) -> An
                 "TabularPolicy", vec_env, **{k: v for k, v in extra.items() if v is not None}, **given
             )
         if args.algo == "mc":
-            extra = {"recency": args.recency, "epsilon": args.epsilon}
+            extra = {"recency": args.recency, "epsilon": args.epsilon, "start_rule": args.start_rule}
             return MonteCarloControl(
                 "TabularPolicy", vec_env, **{k: v for k, v in extra.items() if v is not None}, **common
             )

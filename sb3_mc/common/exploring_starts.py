@@ -199,19 +199,35 @@ class ExploringStarts(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         if start is None and not self.active:
             return obs, info
-        base: Any = self.env.unwrapped  # a toy-text env keeps its state in `s` (checked on wrapping)
         if start is None:
-            start = self._starts[int(base.np_random.integers(len(self._starts)))]
+            start = self._starts[int(self.env.unwrapped.np_random.integers(len(self._starts)))]
+        return self._put(start), info
+
+    def placeable_starts(self) -> np.ndarray:
+        """The observations `place_start` (and `reset(options={"start": ...})`) can put the env in."""
+        return np.asarray(self._starts)
+
+    def place_start(self, start: Any) -> Any:
+        """Put the env in the state of observation `start` now, for an episode that has just been reset and has
+        not taken a step (a learner that picks its starts after a VecEnv's own reset); the new observation.
+
+        :param start: one of `placeable_starts()` (a ValueError names what is allowed otherwise)
+        """
+        return self._put(self._given_start(start))
+
+    def _put(self, start: Any) -> Any:
+        """Put the env, just reset, in the state of observation `start` (checked); its observation."""
+        base: Any = self.env.unwrapped  # a toy-text env keeps its state in `s` (checked on wrapping)
         if self.kind == "toy_text":
             base.s = int(start)
             if hasattr(base, "lastaction"):
                 base.lastaction = None
-            return int(start), info
+            return int(start)
         if self.kind == "blackjack":
-            return self._deal_blackjack(base, start), info
+            return self._deal_blackjack(base, start)
         assert self._set_state is not None  # the kind is "custom"
         result = self._set_state(self.env, start)
-        return (start if result is None else result), info
+        return start if result is None else result
 
     def _given_start(self, start: Any) -> Any:
         bad_type = isinstance(start, (bool, np.bool_)) or isinstance(start, str)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar, cast
+from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.policies import BasePolicy
@@ -15,6 +15,7 @@ from sb3_mc.common.episode_log import EpisodeBatch
 from sb3_mc.common.hyperparameters import HyperparameterError, check_alpha, check_epsilon, check_non_negative
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
+from sb3_mc.common.start_placement import StartPlacer, start_placer
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
 from sb3_mc.common.user_warnings import warn
 from sb3_mc.mc_control.racing_starts import RacingStarts
@@ -102,6 +103,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.exploring_starts = exploring_starts
         self.start_rule = start_rule
         self._racing: RacingStarts | None = None
+        self._placer: StartPlacer | None = None
         super().__init__(
             policy=policy,
             env=env,
@@ -150,6 +152,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self._setup_common()
         self._setup_q_tables(self.exploration_rate)
 
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_placer"]  # it holds the env; learn finds it anew
+
     def _switch_margin(self) -> float:
         return self.switch_margin
 
@@ -176,18 +181,18 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         if self.start_rule != "racing":
             self._racing = None
             return
-        place = getattr(self.env, "placeable_starts", None)
-        starts = place() if callable(place) else None
-        if starts is None or self.indexer.kind != "discrete":
+        self._placer = start_placer(self.env) if self.indexer.kind == "discrete" else None
+        if self._placer is None:
             if not getattr(self, "_racing_warned", False):
                 self._racing_warned = True
                 warn(
-                    f"start_rule='racing' needs a VecEnv that can put its copies in chosen states (such as "
-                    f"GridWorldVecEnv); {type(self.env).__name__} cannot, so exploring starts stay uniform"
+                    f"start_rule='racing' needs a VecEnv that can put its copies in chosen states (GridWorldVecEnv, "
+                    f"or a DummyVecEnv or SubprocVecEnv of envs wrapped in ExploringStarts, with Discrete "
+                    f"observations); {type(self.env).__name__} cannot, so exploring starts stay uniform"
                 )
             self._racing = None
             return
-        states = self.indexer.index_batch(np.asarray(starts))
+        states = self.indexer.index_batch(self._placer.placeable_starts())
         racing = getattr(self, "_racing", None)
         if racing is None or not np.array_equal(racing.start_states, states) or racing.weights.size != self._q.size:
             self._racing = RacingStarts(self.n_states, self.n_actions, states)
@@ -199,8 +204,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         copies = np.flatnonzero(at_start)
         if self._episodes_seen >= racing.warm_up:
             new_states, first = racing.choose(copies.size, self._q, self._greedy, self._rng, self._n_updates)
-            env = cast(Any, self.env)  # a NativeVecEnv, which can place its copies (checked by _on_learn_start)
-            self._last_obs = env.place(copies, new_states + self.indexer.offset)
+            assert self._placer is not None  # set with _racing by _on_learn_start
+            self._last_obs = self._placer.place(copies, new_states + self.indexer.offset, self._last_obs)
             states[copies] = new_states
             actions = actions.copy()
             actions[copies] = first

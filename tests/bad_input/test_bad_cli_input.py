@@ -72,6 +72,9 @@ ROWS: list[tuple[str, str]] = [
     (f"{GRID} --alpha 0.1 --recency 2", "--alpha (a constant step size) and --recency"),
     (f"{GRID} --algo mc-prediction --epsilon 0.1", "--epsilon is for --algo mc"),
     (f"{GRID} --policy random", "--policy is for --algo mc-prediction"),
+    (f"{GRID} --algo mc-off-policy --start-rule racing", "--start-rule is for --algo mc (exploring starts of control)"),
+    (f"{GRID} --start-rule racing --no-exploring-starts", "start_rule='racing' chooses where exploring starts start"),
+    (f"{GRID} --start-rule adaptive", "argument --start-rule: invalid choice: 'adaptive'"),
     # ---------------------------------------------------------------------------------- train: the evaluated policy
     (
         f"{GRID} --algo mc-prediction --policy missing.zip",

@@ -213,13 +213,16 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, 
     """Each run a `ray.remote` task (1 CPU each) on the cluster at `address`, or on a local Ray started here.
 
     A local instance gets `workers` CPUs (so at most that many runs at once) and is shut down afterwards; a
-    cluster is left running. The workers must be able to import sb3_mc and the runs' gym packages (install them
-    on the cluster).
+    cluster is left running. The tasks are spread over the cluster's nodes (Ray's "SPREAD" strategy) rather than
+    packed on the node of this process first: each run is a CPU's work for seconds or hours. The workers must be
+    able to import sb3_mc and the runs' gym packages (install them on the cluster).
     """
     ray = import_ray()
     started = False
     if not ray.is_initialized():
-        init_kwargs: dict[str, Any] = {"address": address or None, "include_dashboard": False, "log_to_driver": False}
+        # "local": a new instance even if `ray start` runs on this machine (ray.init() alone would join that one)
+        init_kwargs: dict[str, Any] = {"address": address or "local", "include_dashboard": False}
+        init_kwargs["log_to_driver"] = False
         if not address and workers:
             init_kwargs["num_cpus"] = workers
         try:
@@ -229,7 +232,7 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, 
             raise CliError(f"cannot start {where}: {type(error).__name__}: {error}") from None
         started = True
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        task = ray.remote(num_cpus=1, max_retries=0, scheduling_strategy="SPREAD")(run_one)
         refs = {task.remote(spec): spec for spec in specs}
         pending = list(refs)
         while pending:

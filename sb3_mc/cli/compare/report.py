@@ -650,8 +650,8 @@ def _improvements(settings: Settings, every: list[AlgoStats], has_model: bool) -
 def _meanings(settings: Settings, has_model: bool, reference: str) -> list[str]:
     """One line per statistic of the section: what it is."""
     lines = [
-        "- *IQM*: the interquartile mean, the mean of the middle 50% of the runs' values (sorted; a value that "
-        "straddles the 25% or the 75% point counts in part): unlike the mean, one odd seed barely moves it.",
+        "- *IQM*: the interquartile mean, the mean of the runs' values once the lowest and the highest quarter "
+        "(int(n / 4) runs each) are dropped, as rliable computes it: unlike the mean, one odd seed barely moves it.",
         "- *mean*: the average over the runs.",
         f"- *[95% CI]*: the percentile bootstrap interval, runs resampled with replacement "
         f"{seed_stats.N_RESAMPLES:,} times within each env (stratified: one env, so one stratum) by a generator "

@@ -2,13 +2,10 @@
 Precipice" (NeurIPS 2021): the interquartile mean, stratified bootstrap intervals, the probability of
 improvement and performance profiles, in numpy (and scipy's `rankdata`).
 
-The *interquartile mean* (IQM) is the mean of the middle 50% of the values: the mean of the empirical quantile
-function over [0.25, 0.75]. Sorted, each of n values holds 1/n of the probability; a value that straddles the
-25% or the 75% point counts for the part of its 1/n inside [0.25, 0.75]. For n a multiple of 4 this is
-`scipy.stats.trim_mean(x, 0.25)` (what rliable computes); for other n, trim_mean drops int(n / 4) values at
-each end and weighs the rest equally (5 values: the middle 3, each 1/3), so it averages more than half of
-them. Here the weights are (0.3, 0.4, 0.3) for the middle three of 5: exactly the middle half, and a value
-moving across a quartile changes the IQM continuously.
+The *interquartile mean* (IQM) is the mean of the values left when the lowest and the highest quarter are
+dropped: of n sorted values, int(n / 4) at each end go and the rest count equally. This is
+`scipy.stats.trim_mean(x, 0.25)`, what rliable computes, so a reviewer who runs rliable on `runs.csv` gets the
+same figures (10 seeds: the middle 6; 5 seeds: the middle 3; fewer than 4: the plain mean).
 
 *Stratified bootstrap*: the runs are resampled with replacement within each stratum (a task, here an env),
 never across; the interval is the percentile interval of the statistic over `N_RESAMPLES` resamples drawn by a
@@ -66,13 +63,13 @@ def _iqm_weights(counts: np.ndarray, size: int) -> np.ndarray:
     :param counts: the number of valid values, any shape S
     :param size: the length of the sorted axis
     """
-    k = counts[..., None].astype(float)
-    position = np.arange(size, dtype=float)
+    k = counts[..., None]
+    cut = k // 4
+    position = np.arange(size)
+    kept = (position >= cut) & (position < k - cut)
     with np.errstate(invalid="ignore", divide="ignore"):
-        lower, upper = position / k, (position + 1.0) / k
-    weights = np.clip(np.minimum(upper, 0.75) - np.maximum(lower, 0.25), 0.0, None) / 0.5
-    weights[position >= k] = 0.0
-    return np.nan_to_num(weights, nan=0.0)
+        weights = kept / np.maximum(k - 2 * cut, 1).astype(float)
+    return weights
 
 
 def iqm(values: ArrayLike, axis: int = -1) -> Any:
