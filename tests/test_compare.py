@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import math
 import os
 import subprocess
@@ -367,15 +366,50 @@ def test_compare_does_not_import_the_sb3_mc_command_line():
 
 
 # ----------------------------------------------------------------------------------------------- Ray
-@pytest.mark.ray
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed: pip install 'sb3-mc[ray]'")
-def test_ray_backend_with_a_local_ray(tmp_path):
+class FakeRay:
+    """What `run_ray` asks of Ray, recorded: `init`'s arguments; tasks run here, at once."""
+
+    def __init__(self):
+        self.inits, self.options, self.shut = [], [], False
+
+    def is_initialized(self):
+        return False
+
+    def init(self, **kwargs):
+        self.inits.append(kwargs)
+
+    def remote(self, **options):
+        self.options.append(options)
+        return lambda function: argparse.Namespace(remote=lambda spec: self._run(function, spec))
+
+    def _run(self, function, spec):
+        self.results = [*getattr(self, "results", []), function(spec)]
+        return len(self.results) - 1  # a task's reference: where its result is
+
+    def wait(self, pending, num_returns):
+        return pending[:num_returns], pending[num_returns:]
+
+    def get(self, reference):
+        return self.results[reference]
+
+    def shutdown(self):
+        self.shut = True
+
+
+def test_the_ray_backend_without_an_address_starts_its_own_local_ray_with_the_workers_cpus(tmp_path, monkeypatch):
+    """The real Ray runs in tests/test_compare_ray_cluster.py (a two-node cluster); without --ray-address, compare
+    asks Ray for a new local instance ("local": not a cluster that `ray start` runs on this machine) of --workers
+    CPUs, spreads the tasks and shuts the instance down."""
+    from sb3_mc.cli.compare import backends
+
+    fake = FakeRay()
+    monkeypatch.setattr(backends, "import_ray", lambda: fake)
     out = tmp_path / "ray"
     args = ["--env", ENV, "--algos", "mc", "--seeds", "2", "--timesteps", "500", "--eval-every", "250"]
-    assert compare(out, *args, "--eval-episodes", "5", "--backend", "ray", "--workers", "1") == 0
-    rows = read_rows(out / "runs.csv")
-    assert len(rows) == 2 * 2 and {r["seed"] for r in rows} == {0, 1}
+    assert compare(out, *args, "--eval-episodes", "5", "--backend", "ray", "--workers", "3") == 0
+    assert fake.inits == [{"address": "local", "include_dashboard": False, "log_to_driver": False, "num_cpus": 3}]
+    assert fake.options == [{"num_cpus": 1, "max_retries": 0, "scheduling_strategy": "SPREAD"}] and fake.shut
     local = tmp_path / "local"
     assert compare(local, *args, "--eval-episodes", "5", "--workers", "1") == 0
-    assert same_rows(rows, read_rows(local / "runs.csv"))
-    assert "backend: ray" in (out / "summary.md").read_text()
+    assert same_rows(read_rows(out / "runs.csv"), read_rows(local / "runs.csv"))
+    assert "backend: ray, 3 workers" in (out / "summary.md").read_text()

@@ -117,7 +117,7 @@ def test_ars_gets_no_gamma_and_recurrentppo_its_lstm_policy():
     assert DEFAULT_CONFIG["a2c"] == {"n_envs": 8, "ent_coef": 0.0}  # RL Zoo's CartPole-v1 entry
 
 
-def test_the_defaults_of_mc_ppo_and_dqn_are_those_of_docs_compare_4x3():
+def test_every_algorithm_of_docs_compare_4x3_ran_with_the_defaults_of_today():
     record = json.loads((DOCS / "compare_4x3" / "settings.json").read_text())
     for algo in record["algos"]:
         assert DEFAULT_CONFIG[algo] == record["config"][algo], algo

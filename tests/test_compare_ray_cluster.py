@@ -46,14 +46,16 @@ def start_node(arguments: list[str], environment: dict[str, str]) -> subprocess.
     )
 
 
-def alive_nodes(address: str) -> int:
-    import ray
-
-    ray.init(address=address, log_to_driver=False)
-    try:
-        return sum(node["Alive"] for node in ray.nodes())
-    finally:
-        ray.shutdown()
+def wait_for_port(port: int, head: subprocess.Popen, deadline: float) -> None:
+    """Until the head's GCS port takes connections (or the head has died, or the deadline)."""
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return
+        except OSError:
+            if head.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the Ray head did not start: {head.stderr.read().decode()}") from None
+            time.sleep(0.1)
 
 
 def stop(nodes: list[subprocess.Popen]) -> None:
@@ -94,18 +96,17 @@ def cluster() -> Iterator[tuple[str, Path]]:
     nodes = [head]
     try:
         deadline = time.monotonic() + START_SECONDS
-        while True:
-            try:
-                alive_nodes(address)
-                break
-            except Exception:  # noqa: BLE001  (not up yet)
-                if head.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"the Ray head did not start: {head.stderr.read().decode()}") from None
-                time.sleep(0.5)
+        wait_for_port(port, head, deadline)
         nodes.append(start_node([f"--address={address}", f"--dashboard-agent-listen-port={free_port()}"], environment))
-        while alive_nodes(address) < 2:
-            assert time.monotonic() < deadline, "the second Ray node did not join"
-            time.sleep(0.5)
+        import ray
+
+        ray.init(address=address, log_to_driver=False)
+        try:
+            while sum(node["Alive"] for node in ray.nodes()) < 2:
+                assert time.monotonic() < deadline, "the second Ray node did not join"
+                time.sleep(0.2)
+        finally:
+            ray.shutdown()
         yield address, marks
     finally:
         stop(nodes)

@@ -274,6 +274,11 @@ def session_processes(session: int) -> list[int]:
     return [pid for pid, fields, _ in live_processes() if int(fields[3]) == session]
 
 
+def commands(session: int) -> list[str]:
+    """The command lines of a session's live processes."""
+    return [command.decode(errors="replace") for _, fields, command in live_processes() if int(fields[3]) == session]
+
+
 def data_rows(path: Path) -> int:
     try:
         return max(0, len(path.read_text().splitlines()) - 1)
@@ -310,9 +315,13 @@ def test_ctrl_c_with_two_workers_exits_at_once_and_leaves_no_process(tmp_path, t
         except subprocess.TimeoutExpired:
             pytest.fail(f"still running {EXIT_WITHIN_S} s after SIGINT")
         took = time.monotonic() - began
-        time.sleep(0.5)  # let the kernel finish tearing down what was killed
+        # the fork server and the resource tracker end when the processes that hold their pipes have: give them,
+        # and the kernel tearing down what was killed, a few seconds
+        left = time.monotonic() + 5.0
+        while session_processes(process.pid) and time.monotonic() < left:
+            time.sleep(0.05)
         assert code == 130, process.stderr.read().decode()
-        assert session_processes(process.pid) == [], f"left running after {took:.1f} s"
+        assert session_processes(process.pid) == [], f"left running after {took:.1f} s: {commands(process.pid)}"
         assert data_rows(out / "runs.csv") >= finished
         assert "**Interrupted**" in (out / "summary.md").read_text()
         assert temporary_files(out) == []

@@ -21,14 +21,16 @@ from sb3_mc.cli.compare.report import read_rows
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the processes from /proc")
 
-# mc on one Gymnasium env (a DummyVecEnv; see ONE_ENV): about a second a run, long enough to be killed in one
-BUDGET = ["--timesteps", "40000", "--eval-every", "20000", "--eval-episodes", "2"]
+# mc on one Gymnasium env (a DummyVecEnv; see ONE_ENV): half a second a run, long enough to be killed in one
+BUDGET = ["--timesteps", "20000", "--eval-every", "10000", "--eval-episodes", "2"]
 RETRY_LINE = re.compile(r"^(\w[\w-]*) seed (\d+): its worker process died \(killed by SIGKILL\); running it again$")
 
 
 def worker_processes(parent: int) -> list[int]:
-    """The pool's worker processes of a compare process: its children started by multiprocessing's spawn."""
-    return [pid for pid, fields, command in live_processes() if int(fields[1]) == parent and b"spawn_main" in command]
+    """The pool's worker processes of a compare process: the children of its fork server (its child)."""
+    processes = list(live_processes())
+    servers = {pid for pid, fields, command in processes if int(fields[1]) == parent and b"forkserver" in command}
+    return [pid for pid, fields, _ in processes if int(fields[1]) in servers]
 
 
 def run_keys(rows: list[dict]) -> dict[tuple[str, int], list[int]]:
@@ -76,7 +78,7 @@ def test_a_worker_killed_mid_run_costs_nothing_the_run_is_retried(tmp_path):
     rows = read_rows(out / "runs.csv")
     keys = run_keys(rows)
     assert sorted(keys) == [("mc", seed) for seed in range(4)]
-    assert all(steps == [20000, 40000] for steps in keys.values())
+    assert all(steps == [10000, 20000] for steps in keys.values())
     summary = (out / "summary.md").read_text()
     assert "| mc | 4/4 |" in summary and "## Errors" not in summary
     assert "## Errors" not in stdout.decode()

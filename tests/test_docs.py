@@ -50,10 +50,7 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
         ("--timesteps 300000", "--timesteps 20000"),
         ("--timesteps 2000000", "--timesteps 200000"),
     ],
-    ("docs/compare.md", 1): [
-        ("--seeds 3 --timesteps 300000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1")
-    ],
-    ("docs/compare.md", 4): [("--timesteps 2000", "--timesteps 1000"), ("--eval-every 1000", "--eval-every 500")],
+    ("docs/compare.md", 5): [("--timesteps 2000", "--timesteps 1000"), ("--eval-every 1000", "--eval-every 500")],
     ("docs/compare.md", 2): [
         ("--seeds 5 --timesteps 200000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1"),
         ("--seeds 8 --timesteps 200000", "--seeds 2 --timesteps 2000 --eval-every 1000 --workers 1"),
@@ -83,7 +80,6 @@ EXPECT: dict[tuple[str, int], list[str]] = {
     ("docs/algorithms.md", 1): ["(12, 4)", "mean return"],
     ("docs/algorithms.md", 5): ["(704,)"],
     ("docs/algorithms.md", 8): ["(12, 4)", "(704,)"],
-    ("docs/compare.md", 1): ["| mc |", "| ppo |", "| dqn |"],
     ("docs/compare.md", 2): ["| mc |", "| dqn |", "learning_rate: lin_5e-4"],
     ("docs/other_envs.md", 3): [
         "value of this policy from the env's start: -6.0000 (optimal: -6.0000, dynamic programming)",
@@ -95,7 +91,6 @@ EXPECT: dict[tuple[str, int], list[str]] = {
 # blocks that take more than a few seconds of CPU even with the budgets above (worker processes, PPO, RL Zoo)
 SLOW: set[tuple[str, int]] = {
     ("README.md", 7),
-    ("docs/compare.md", 1),
     ("docs/compare.md", 2),
     ("docs/other_envs.md", 3),
     ("docs/rl_zoo.md", 2),

@@ -11,6 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecChec
 from envs import GridWorldVecEnv
 from sb3_mc import ExploringStarts, MonteCarloControl
 from sb3_mc.common.hyperparameters import HyperparameterError
+from sb3_mc.common.start_placement import start_placer
 from sb3_mc.mc_control.racing_starts import UNIFORM_SHARE, WARM_UP_PER_PAIR, RacingStarts
 
 GAMMA = 0.999
@@ -92,22 +93,24 @@ def grid_worlds(n: int, wrapped: bool) -> list:
     return [lambda: gym.make("GridWorld4x3-v0", exploring_starts=True) for _ in range(n)]
 
 
-def test_racing_places_the_copies_of_sb3_vec_envs_of_wrapped_envs_and_of_grid_worlds():
-    # a DummyVecEnv and a SubprocVecEnv of ExploringStarts envs are placed copy by copy, with the same choices
-    tables = {}
-    for kind in ("dummy", "subproc"):
-        fns = grid_worlds(4, wrapped=True)
-        env = DummyVecEnv(fns) if kind == "dummy" else SubprocVecEnv(fns, start_method="fork")
-        env.seed(0)
-        m = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=0, start_rule="racing")
-        m.learn(80_000)  # about 6,500 episodes: 1,100 past the warm-up
+def test_sb3_vec_envs_of_wrapped_envs_and_of_grid_worlds_are_placed_copy_by_copy():
+    lakes = [lambda: ExploringStarts(gym.make("FrozenLake-v1")) for _ in range(3)]
+    for env in (DummyVecEnv(lakes), SubprocVecEnv(lakes, start_method="fork"), VecMonitor(DummyVecEnv(lakes))):
+        placer = start_placer(env)
+        assert type(placer).__name__ == "_WrapperPlacer"
+        np.testing.assert_array_equal(placer.placeable_starts(), [0, 1, 2, 3, 4, 6, 8, 9, 10, 13, 14])  # no hole
+        observations = env.reset()
+        placed = placer.place(np.array([0, 2]), np.array([14, 13]), observations)
+        assert placed.tolist() == [14, observations[1], 13] and env.get_attr("s") == [14, observations[1], 13]
         env.close()
-        tables[kind] = m.q_table, m.visit_counts
-        assert type(m._placer).__name__ == "_WrapperPlacer" and m._episodes_seen > m._racing.warm_up
-    np.testing.assert_array_equal(tables["dummy"][0], tables["subproc"][0])
-    np.testing.assert_array_equal(tables["dummy"][1], tables["subproc"][1])
-    # so are grid worlds with their own exploring starts, inside a VecMonitor or not: 2,800 episodes past the
-    # warm-up give the close race of cell 11 (LEFT against DOWN) 1.8 times the episodes uniform starts give it
+    worlds = DummyVecEnv(grid_worlds(2, wrapped=False))  # a grid world's own exploring starts
+    np.testing.assert_array_equal(start_placer(worlds).placeable_starts(), FREE_4X3)
+    assert start_placer(VecCheckNan(worlds)) is None  # a VecEnvWrapper that might change observations
+
+
+def test_racing_on_an_sb3_vec_env_gives_the_close_race_of_cell_11_more_episodes():
+    # 100,000 steps of 4 copies are about 2,800 episodes past the warm-up; they give the close race of cell 11
+    # (LEFT against DOWN) 1.8 times the episodes that uniform starts give it
     counts = {}
     for rule in ("uniform", "racing"):
         env = VecMonitor(DummyVecEnv(grid_worlds(4, wrapped=False)))
@@ -115,6 +118,7 @@ def test_racing_places_the_copies_of_sb3_vec_envs_of_wrapped_envs_and_of_grid_wo
         m = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=0, start_rule=rule)
         m.learn(100_000)
         counts[rule] = m.visit_counts
+        assert (type(m._placer).__name__ == "_WrapperPlacer") == (rule == "racing")
     assert counts["racing"][11, DOWN] > 1.5 * counts["uniform"][11, DOWN]
 
 

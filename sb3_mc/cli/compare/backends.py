@@ -29,6 +29,7 @@ RAY_HINT = "pip install 'sb3-mc[ray]'"
 
 OnResult = Callable[[RunResult], None]
 STOP_GRACE_S = 2.0  # after Ctrl-C: seconds the terminated workers get before they are killed
+PRELOAD = ("torch", "stable_baselines3", "sb3_mc.cli.compare.runs")  # what the fork server imports once
 WORKER_RETRIES = 1  # times a run whose worker process died is run again before it is reported failed
 
 
@@ -48,10 +49,25 @@ def run_serial(specs: Sequence[RunSpec], on_result: OnResult) -> None:
         on_result(run_one(spec))
 
 
-def run_local(specs: Sequence[RunSpec], workers: int, on_result: OnResult) -> None:
-    """A `ProcessPoolExecutor` of `workers` spawned processes (one torch thread each).
+def worker_context() -> Any:
+    """How the local workers start: forked from a fork server, else (Windows) spawned.
 
-    "spawn" starts clean interpreters: no forked copies of torch's thread pools or of the parent's state.
+    Both give clean processes: the fork server is a fresh interpreter that imports torch, Stable-Baselines3 and
+    the runs' code once (`PRELOAD`) and runs nothing, so its forks hold no thread pools and none of this
+    process's state, and a worker starts in milliseconds instead of importing torch anew (about 2 s of CPU
+    each, again for every worker of a pool rebuilt after a death). The workers are its children, not this
+    process's; it exits when this process does.
+    """
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(PRELOAD))  # read when the server starts: the first pool of this process
+    return context
+
+
+def run_local(specs: Sequence[RunSpec], workers: int, on_result: OnResult) -> None:
+    """A `ProcessPoolExecutor` of `workers` processes (one torch thread each), started by `worker_context`.
+
     The workers ignore Ctrl-C (a terminal sends it to the whole process group): this process handles it, by
     terminating them (`_stop_workers`) and re-raising KeyboardInterrupt, so that it exits within seconds.
 
@@ -60,7 +76,7 @@ def run_local(specs: Sequence[RunSpec], workers: int, on_result: OnResult) -> No
     that were waiting, or running in the workers the pool terminated, as they were; the run the dead worker
     held is run `WORKER_RETRIES` more time(s), and is reported failed only if its worker dies again.
     """
-    context = multiprocessing.get_context("spawn")
+    context = worker_context()
     started = context.RawArray("q", len(specs))  # the pid of the worker that started each run (0: none yet)
     processes: dict[int, BaseProcess] = {}  # every worker of every pool, for Ctrl-C
     deaths: list[list[str]] = [[] for _ in specs]  # how the workers running each run died

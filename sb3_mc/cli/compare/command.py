@@ -205,7 +205,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
     except OSError as error:
         raise CliError(f"cannot create --out {args.out}: {error_text(error)}") from None
     workers = args.workers
-    if args.backend == "local":
+    if args.backend == "local" and (specs or not workers):  # a resume with nothing to run keeps --workers as given
         workers = min(workers or backends.default_workers(len(specs)), max(len(specs), 1))
     settings = dataclasses.replace(settings, **earlier.joined(settings), workers=workers, optimal_value=optimal_value)
     _announce(out, settings, earlier, specs, args.backend)
