@@ -13,6 +13,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from cli_helpers import run_cli
 from gymnasium import spaces
 
 import envs
@@ -321,25 +322,8 @@ def test_spawned_workers_import_the_gym_packages(tmp_path):
     out = tmp_path / "walk"
     walk = ["--env", "19Walk-v0", "--gym-packages", "foreign_env_package"]  # no time limit: evaluations get one
     budget = ["--algos", "mc", "--seeds", "2", "--timesteps", "1000", "--eval-every", "500", "--eval-episodes", "2"]
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sb3_mc",
-            "compare",
-            *walk,
-            *budget,
-            "--workers",
-            "2",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=FOREIGN_ENV,
-    )
+    # a fresh `python -m sb3_mc compare` with the tests folder on PYTHONPATH (a forked child: see cli_helpers)
+    result = run_cli("compare", *walk, *budget, "--workers", "2", "--out", str(out), "--no-progress", env=FOREIGN_ENV)
     assert result.returncode == 0, result.stderr
     rows = read_rows(out / "runs.csv")
     assert len(rows) == 2 * 2 and {r["seed"] for r in rows} == {0, 1}

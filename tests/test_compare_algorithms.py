@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -133,9 +132,9 @@ def test_a_module_colon_class_algorithm_runs_in_spawned_workers_with_its_config(
     config = tmp_path / "custom.yaml"
     config.write_text(f'"{name}":\n  n_envs: 2\n  action: 1\n')
     budget = ["--seeds", "2", "--timesteps", "1000", "--eval-every", "500", "--eval-episodes", "4", "--workers", "2"]
-    command = [sys.executable, "-m", "sb3_mc", "compare", "--env", ENV, "--algos", name, *budget]
+    command = ["compare", "--env", ENV, "--algos", name, *budget]
     command += ["--config", str(config), "--out", str(tmp_path / "out"), "--no-progress"]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env=FOREIGN_ENV)
+    result = run_cli(*command, env=FOREIGN_ENV)  # a fresh python with tests/ on PYTHONPATH (see cli_helpers)
     assert result.returncode == 0, result.stderr
     rows = read_rows(tmp_path / "out" / "runs.csv")
     evaluator = Evaluator(ENV, {}, 0.999, 4, 0)
