@@ -26,11 +26,16 @@ needs_zoo = pytest.mark.skipif(
 RUN = Path("mc") / "GridWorld4x3-v0_1"
 
 
-def zoo(*args: str, script: tuple[str, ...] = ("-m", "sb3_mc.zoo")) -> subprocess.CompletedProcess:
+def zoo_run(*args: str, script: tuple[str, ...] = ("-m", "sb3_mc.zoo")) -> subprocess.CompletedProcess:
     """Run an RL Zoo command through the project's entry point, as a fresh `python` in the repository would (see
-    `doc_shell.run_command`); fail with its output if it fails."""
+    `doc_shell.run_command`)."""
     code, out, err = run_command(["python", *script, *args], folder=str(REPO), timeout=120)
-    result = subprocess.CompletedProcess([sys.executable, *script, *args], code, out, err)
+    return subprocess.CompletedProcess([sys.executable, *script, *args], code, out, err)
+
+
+def zoo(*args: str, script: tuple[str, ...] = ("-m", "sb3_mc.zoo")) -> subprocess.CompletedProcess:
+    """`zoo_run`, failing with its output if the command fails."""
+    result = zoo_run(*args, script=script)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
 
@@ -170,9 +175,7 @@ def test_without_rl_zoo_the_command_says_what_to_install():
     ],
 )
 def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "sb3_mc.zoo", *argv], capture_output=True, text=True, timeout=120, cwd=REPO
-    )
+    result = zoo_run(*argv)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
 
@@ -181,9 +184,7 @@ def test_a_mistyped_id_or_folder_is_one_line_not_rl_zoo_s_traceback(argv, messag
 def test_enjoy_of_a_run_that_is_not_there_lists_the_runs_that_are(tmp_path):
     (tmp_path / "mc" / "GridWorld4x3-v0_1").mkdir(parents=True)
     argv = ["enjoy", "--env", "GridWorld4x3-v0", "-f", str(tmp_path), "--exp-id", "9", "--no-render"]
-    result = subprocess.run(
-        [sys.executable, "-m", "sb3_mc.zoo", *argv], capture_output=True, text=True, timeout=120, cwd=REPO
-    )
+    result = zoo_run(*argv)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert lines[0].endswith(
