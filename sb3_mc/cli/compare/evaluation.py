@@ -4,15 +4,13 @@ returns in a seeded eval env, recorded as rows while a model learns."""
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
-
-if TYPE_CHECKING:
-    from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 __all__ = ["COLUMNS", "CheckpointRecorder", "Evaluator", "TablePredictor"]
 
@@ -118,7 +116,6 @@ class Evaluator:
 
     def _make_eval_env(self) -> DummyVecEnv:
         from stable_baselines3.common.monitor import Monitor
-        from stable_baselines3.common.vec_env import DummyVecEnv
 
         from sb3_mc.common.time_limits import with_time_limit
 
@@ -126,7 +123,7 @@ class Evaluator:
         # evaluated from the env's own start, as `policy_value` is: a grid world's random starts are for training
         kwargs = {key: value for key, value in self.env_kwargs.items() if key != "exploring_starts"}
         n = min(self.eval_episodes, 8)
-        return DummyVecEnv([lambda: Monitor(with_time_limit(gym.make(env_id, **kwargs))) for _ in range(n)])
+        return EvalVecEnv([lambda: Monitor(with_time_limit(gym.make(env_id, **kwargs))) for _ in range(n)])
 
     def eval_returns(self, table: np.ndarray) -> tuple[float, float]:
         """Mean and std of the return of the greedy table, by `evaluate_policy` on the seeded eval env."""
@@ -149,6 +146,25 @@ class Evaluator:
         if self._eval_env is not None:
             self._eval_env.close()
             self._eval_env = None
+
+
+class EvalVecEnv(DummyVecEnv):
+    """A DummyVecEnv whose `step` hands out its info dicts as they are, not deep copies: `evaluate_policy` only
+    reads them, and the copies were a third of an evaluation's time. The envs step as in a DummyVecEnv (the same
+    actions, resets and random draws), so the returns are the same."""
+
+    def step_wait(self) -> Any:
+        for i, env in enumerate(self.envs):
+            obs, reward, terminated, truncated, info = env.step(self.actions[i])
+            self.buf_rews[i] = reward
+            self.buf_dones[i] = terminated or truncated
+            info["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                info["terminal_observation"] = obs
+                obs, self.reset_infos[i] = env.reset()
+            self.buf_infos[i] = info
+            self._save_obs(i, obs)
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
 
 
 class CheckpointRecorder(BaseCallback):
