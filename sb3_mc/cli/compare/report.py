@@ -326,6 +326,11 @@ def _band(axis: Any, x: np.ndarray, values: np.ndarray, style: dict[str, Any], l
         axis.fill_between(x, low, high, color=style["color"], alpha=0.2, linewidth=0)
 
 
+# the figures' margins, fixed: matplotlib's constrained layout measured every label and took a third of the time
+# of drawing the two pictures (0.66 s -> 0.46 s for a small comparison)
+MARGINS = {"left": 0.05, "right": 0.99, "bottom": 0.11, "top": 0.9, "wspace": 0.22}
+
+
 def save_curves(
     rows: Sequence[dict[str, Any]], algos: Sequence[str], path: str | os.PathLike, title: str, has_model: bool
 ) -> Path:
@@ -343,7 +348,8 @@ def save_curves(
     metric = clipped_gap if has_model else (lambda r: float(r["eval_return_mean"]))
     ylabel = "value gap  V*(start) - V(start)  (symlog)" if has_model else "eval return (mean over the episodes)"
     panels = 3 if has_model else 2
-    figure = Figure(figsize=(6 * panels, 4.8), layout="constrained")
+    figure = Figure(figsize=(6 * panels, 4.8))
+    figure.subplots_adjust(**MARGINS)
     axes = figure.subplots(1, panels)
     axes[1].sharey(axes[0])
     walls: list[np.ndarray] = []
@@ -426,7 +432,8 @@ def save_profiles(
             ("env steps  tau", "share of runs with the optimal policy by tau steps", False,
              lambda s: s.optimal_steps, {"low": 0.0, "high": budget}),
         ]  # fmt: skip
-    figure = Figure(figsize=(6 * len(panels), 4.8), layout="constrained")
+    figure = Figure(figsize=(6 * len(panels), 4.8))
+    figure.subplots_adjust(**MARGINS)
     axes = np.atleast_1d(figure.subplots(1, len(panels)))
     for axis, (xlabel, ylabel, higher, scores_of, limits) in zip(axes, panels, strict=True):
         scores = {index: np.asarray(scores_of(stats), dtype=float) for index, stats in every}
