@@ -17,6 +17,7 @@ returns, (sum of weights)**2 / sum of squared weights.
 from __future__ import annotations
 
 import heapq
+import math
 
 import numpy as np
 
@@ -107,7 +108,7 @@ class RacingStarts:
         previous = previous[previous >= 0]
         if previous.size:
             np.subtract.at(self.in_flight, previous, 1.0)
-            np.maximum(self.in_flight, 0.0, out=self.in_flight)
+            self.in_flight[previous] = np.maximum(self.in_flight[previous], 0.0)  # only these went down
         pairs = states * self.n_actions + actions
         np.add.at(self.in_flight, pairs, 1.0)
         self.running[copies] = pairs
@@ -167,13 +168,14 @@ class RacingStarts:
     ) -> np.ndarray:
         """One start after the other at the race of lowest z, each start counted in flight before the next
         (positions in the arrays given)."""
-        heap = [(float(value), i) for i, value in enumerate(z.tolist())]
+        heap = list(zip(z.tolist(), range(z.size), strict=True))
         heapq.heapify(heap)
-        extra = np.zeros(z.size)
+        gaps, variances, counts, rests = gap.tolist(), var.tolist(), n.tolist(), rest.tolist()  # floats: no numpy
+        extra = [0.0] * z.size
         out = np.empty(count, dtype=np.int64)
         for k in range(count):
             _, i = heapq.heappop(heap)
             out[k] = i
-            extra[i] += 1
-            heapq.heappush(heap, (float(gap[i] / np.sqrt(var[i] / (n[i] + extra[i]) + rest[i])), i))
+            extra[i] += 1.0
+            heapq.heappush(heap, (gaps[i] / math.sqrt(variances[i] / (counts[i] + extra[i]) + rests[i]), i))
         return out
