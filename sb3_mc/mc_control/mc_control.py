@@ -186,9 +186,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
             if not getattr(self, "_racing_warned", False):
                 self._racing_warned = True
                 warn(
-                    f"start_rule='racing' needs a VecEnv that can put its copies in chosen states (GridWorldVecEnv, "
-                    f"or a DummyVecEnv or SubprocVecEnv of envs wrapped in ExploringStarts, with Discrete "
-                    f"observations); {type(self.env).__name__} cannot, so exploring starts stay uniform"
+                    f"start_rule='racing' needs a VecEnv that can put its copies in chosen states, with Discrete "
+                    f"observations (GridWorldVecEnv, or a DummyVecEnv or SubprocVecEnv of grid worlds or of envs "
+                    f"wrapped in ExploringStarts); {type(self.env).__name__} cannot, so exploring starts stay uniform"
                 )
             self._racing = None
             return
