@@ -237,8 +237,11 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, address: str | None, 
     started = False
     if not ray.is_initialized():
         # "local": a new instance even if `ray start` runs on this machine (ray.init() alone would join that one)
-        init_kwargs: dict[str, Any] = {"address": address or "local", "include_dashboard": False}
-        init_kwargs["log_to_driver"] = False
+        init_kwargs: dict[str, Any] = {
+            "address": address or "local",
+            "include_dashboard": False,
+            "log_to_driver": False,
+        }
         if not address and workers:
             init_kwargs["num_cpus"] = workers
         try:

@@ -67,9 +67,7 @@ def _iqm_weights(counts: np.ndarray, size: int) -> np.ndarray:
     cut = k // 4
     position = np.arange(size)
     kept = (position >= cut) & (position < k - cut)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        weights = kept / np.maximum(k - 2 * cut, 1).astype(float)
-    return weights
+    return kept / np.maximum(k - 2 * cut, 1).astype(float)  # no valid value: nothing kept, all weights 0
 
 
 def iqm(values: ArrayLike, axis: int = -1) -> Any:
