@@ -51,6 +51,7 @@ CASES = [
     Case("FrozenLake-v1 8x8", "FrozenLake-v1", 0.99, 2_000_000, {"map_name": "8x8"}),
     Case("FrozenLake-v1 8x8, 8M steps", "FrozenLake-v1", 0.99, 8_000_000, {"map_name": "8x8"}),
     Case("Taxi-v4", "Taxi-v4", 1.0, 2_000_000),
+    Case("Taxi-v4, cut_loops=False", "Taxi-v4", 1.0, 2_000_000, model_kwargs={"cut_loops": False}),
     Case("Taxi-v4, epsilon 0.05", "Taxi-v4", 1.0, 2_000_000, model_kwargs={"epsilon": 0.05}),
     Case("CliffWalking-v1", "CliffWalking-v1", 1.0, 200_000),
     Case("gym-classics2 ClassicGridworld-v1", "ClassicGridworld-v1", 1.0, 200_000, classics2=True),

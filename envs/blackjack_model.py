@@ -351,5 +351,3 @@ def figure_5_2_agreement(policy: np.ndarray) -> float:
         raise ValueError(f"policy must have shape ({N_STATES},) (one action per state), got {policy.shape}")
     cells = _figure_5_2_cells()
     return float(np.mean(policy[cells] == FIGURE_5_2_POLICY[cells]))
-
-

@@ -47,7 +47,6 @@ ARRAY_MODEL_BYTES_PER_STATE = 800
 Cell = tuple[int, int]
 
 
-
 class ModelArrays(NamedTuple):
     """A finite MDP as numpy arrays, the form `model_arrays()` gives (S states, A actions, K outcomes per pair).
 

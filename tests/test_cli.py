@@ -423,15 +423,20 @@ def test_show_into_a_closed_pipe_stops_without_an_error(trained):
 
 
 def test_a_warning_of_the_command_is_one_line_and_cut_episodes_are_counted(tmp_path):
-    result = run_cli("train", "--env", "CliffWalking-v1", "--timesteps", "5000", "--no-progress", "--seed", "0")
+    command = ["train", "--env", "CliffWalking-v1", "--timesteps", "5000", "--no-progress", "--seed", "0"]
+    result = run_cli(*command, "--no-cut-loops")
     assert result.returncode == 0, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("sb3-mc train: warning: MonteCarloControl: an episode has run 100")
     assert "--env-kwargs '{\"max_episode_steps\": N}'" in lines[0]  # what a command-line user can do
     assert re.search(
-        r"5,000 steps, [\d,]+ episodes \(and [\d,]+ cut at 100 steps: the env has no time limit", result.stdout
+        r"5,000 steps, [\d,]+ episodes \([\d,]+ of them cut at 100 steps: the env has no time limit", result.stdout
     )
     assert "(1 env)" in result.stdout
+    # by default the env's model says it is deterministic: its loops end where they close, before the cut
+    result = run_cli(*command)
+    assert result.returncode == 0 and result.stderr.strip() == "", result.stderr
+    assert re.search(r"5,000 steps, [\d,]+ episodes \([\d,]+ of them greedy loops, ended where they", result.stdout)
 
 
 def test_an_env_whose_spaces_do_not_start_at_zero_trains_shows_and_predicts_its_optimum(tmp_path):

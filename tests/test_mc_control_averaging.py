@@ -150,7 +150,9 @@ def counts_as_dict(model: MonteCarloControl) -> dict:
 @pytest.mark.parametrize("first_visit", [True, False])
 def test_truncated_episodes_are_learnt_from(first_visit):
     env = corridor_env()
-    model = make_model(env, exploring_starts=False, first_visit=first_visit, episodes_per_update=1, seed=0)
+    model = make_model(
+        env, exploring_starts=False, first_visit=first_visit, episodes_per_update=1, cut_loops=False, seed=0
+    )  # the loops stepped to the limit (cut_loops, tests/test_greedy_loops.py, ends them where they close)
     start_from_up(model)
     assert model.learn_from_truncated is True  # the default
     model.learn(80)
@@ -170,7 +172,8 @@ def test_exact_ties_are_broken_at_random_and_reproducibly():
     # After the four corridor episodes all of Q(0, .) tie at -5: the tie is redrawn at every update of state 0,
     # from the algorithm's seeded generator.
     def tie_breaks(seed: int) -> list[int]:
-        model = start_from_up(make_model(corridor_env(), exploring_starts=False, episodes_per_update=1, seed=seed))
+        model = make_model(corridor_env(), exploring_starts=False, episodes_per_update=1, cut_loops=False, seed=seed)
+        start_from_up(model)
         model.learn(80)
         picks = []
         for _ in range(40):
@@ -194,7 +197,9 @@ def test_initial_greedy_policy_is_random_and_seeded():
 
 
 def test_truncated_episodes_are_ignored_when_asked():
-    model = make_model(corridor_env(), exploring_starts=False, learn_from_truncated=False, episodes_per_update=1)
+    model = make_model(
+        corridor_env(), exploring_starts=False, learn_from_truncated=False, episodes_per_update=1, cut_loops=False
+    )
     start_from_up(model)
     model.learn(100)
     assert model._episode_num == 5
@@ -214,7 +219,8 @@ def test_terminated_episodes_count_even_without_learning_from_truncated():
 
 def test_env_without_time_limit_does_not_hang():
     env = GridWorldEnv(**CORRIDOR)  # no TimeLimit: the greedy "UP" loops forever
-    model = start_from_up(make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50, seed=0))
+    model = make_model(env, exploring_starts=False, epsilon=0.0, max_episode_steps=50, cut_loops=False, seed=0)
+    start_from_up(model)
     with pytest.warns(UserWarning, match="without ending") as record:
         model.learn(300)
     assert sum("without ending" in str(w.message) for w in record) == 1

@@ -71,7 +71,8 @@ def test_cut_episodes_restart_in_a_random_state():
     # CliffWalking has no time limit: a greedy policy that bumps into the wall is cut after 100 steps, and the env
     # is reset (DummyVecEnv allows it through env_method), so that ExploringStarts deals a new start each time.
     env = make_vec_env("CliffWalking-v1", n_envs=1, seed=0, wrapper_class=ExploringStarts)
-    model = MonteCarloControl("TabularPolicy", env, seed=0, episodes_per_update=10**6)  # never learn: keep looping
+    # never learn: keep looping (stepped, not ended where the loop closes: cut_loops=False)
+    model = MonteCarloControl("TabularPolicy", env, seed=0, episodes_per_update=10**6, cut_loops=False)
     model.greedy_policy[:] = 3  # LEFT everywhere: from most cells a walk into the left wall, forever
     starts = set()
 

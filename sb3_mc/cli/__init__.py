@@ -105,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="mc: where exploring starts start (default uniform; racing: where the doubt is)",
     )
     train.add_argument(
+        "--no-cut-loops",
+        action="store_true",
+        help="mc: step greedy loops of a deterministic env to the time limit instead of ending them where they close",
+    )
+    train.add_argument(
         "--policy", default=None, help="mc-prediction: 'optimal' (by DP, the default), 'random', or a saved mc model"
     )
     train.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs")

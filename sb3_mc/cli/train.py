@@ -112,11 +112,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _episodes(model: Any) -> str:
-    """The episodes of a fresh model's training: those that ended, and those sb3-mc cut because the policy looped."""
+    """The episodes of a fresh model's training, with those sb3-mc ended because the policy looped."""
     text = f"{model._episode_num:,} episodes"
-    cut = model._episodes_seen - model._episode_num
+    cut, loops = getattr(model, "_long_cuts", 0), getattr(model, "_loops_ended", 0)
     if cut > 0 and model._episode_cut is not None:
-        text += f" (and {cut:,} cut at {model._episode_cut:,} steps: the env has no time limit and the policy looped)"
+        text += (
+            f" ({cut:,} of them cut at {model._episode_cut:,} steps: the env has no time limit and the policy looped)"
+        )
+    if loops > 0:
+        text += f" ({loops:,} of them greedy loops, ended where they closed and counted to the time limit)"
     return text
 
 
@@ -166,6 +170,8 @@ def _check_train_options(args: argparse.Namespace) -> None:
         )
     if args.start_rule is not None and args.algo != "mc":
         raise CliError(f"--start-rule is for --algo mc (exploring starts of control), not --algo {args.algo}")
+    if args.no_cut_loops and args.algo != "mc":
+        raise CliError(f"--no-cut-loops is for --algo mc (the greedy loops of control), not --algo {args.algo}")
     if args.alpha is not None and args.recency is not None:
         raise CliError(
             "--alpha (a constant step size) and --recency (the weights of sample averages) exclude each other; give one"
@@ -203,7 +209,11 @@ def make_model(args: argparse.Namespace, vec_env: Any, target: Any = None) -> An
         if args.algo == "mc":
             extra = {"recency": args.recency, "epsilon": args.epsilon, "start_rule": args.start_rule}
             return MonteCarloControl(
-                "TabularPolicy", vec_env, **{k: v for k, v in extra.items() if v is not None}, **common
+                "TabularPolicy",
+                vec_env,
+                cut_loops=not args.no_cut_loops,
+                **{k: v for k, v in extra.items() if v is not None},
+                **common,
             )
         policy = target if target is not None else _any_action
         return MonteCarloPrediction(policy, vec_env, recency=args.recency or 0, **common)

@@ -1,8 +1,10 @@
-"""Episodes that run too long are cut (`max_episode_steps`, see `sb3_mc.common.time_limits`), and truncated
-episodes that are not learnt from (`learn_from_truncated=False`) are counted, with a warning when most are."""
+"""Episodes that run too long are cut (`max_episode_steps`, see `sb3_mc.common.time_limits`), episodes whose
+rest is known are ended without stepping it (control's greedy loops), and truncated episodes that are not learnt
+from (`learn_from_truncated=False`) are counted, with a warning when most are."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +28,8 @@ class LongEpisodeCuts(BaseAlgorithm):
     _long_episode_warned: bool
     _can_reset_envs: bool
     _truncated_dropped: int
+    _long_cuts: int
+    _poisoned: Any
 
     _drop_poisoned: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]  # of NonfiniteRewards
 
@@ -35,8 +39,8 @@ class LongEpisodeCuts(BaseAlgorithm):
         def visited(self) -> np.ndarray: ...
 
     def _cut_long_episodes(self, limit: int, new_obs: Any) -> tuple[np.ndarray, Any]:
-        """End running episodes of `limit` steps as truncated there (for `_run` to learn from at once), and start
-        new episodes in their envs.
+        """End running episodes of `limit` steps as truncated there (for `_run` to learn from at once, and in the
+        logs as the env's Monitor counts an episode), and start new episodes in their envs.
 
         The envs are reset one by one where the VecEnv allows it (`env_method("reset")`: DummyVecEnv,
         SubprocVecEnv), so that a start-randomising env starts anew; elsewhere the env goes on from where it is.
@@ -54,13 +58,41 @@ class LongEpisodeCuts(BaseAlgorithm):
                 "(gym.make(id, max_episode_steps=N), gymnasium.wrappers.TimeLimit, or on the command line --env-kwargs "
                 "'{\"max_episode_steps\": N}') or set the algorithm's max_episode_steps",
             )
+        self._long_cuts += envs.size
+        return self._end_as_truncated(
+            envs, new_obs, totals=self._log.reward_sums(envs), lengths=self._log.lengths()[envs]
+        )
+
+    def _end_as_truncated(
+        self,
+        envs: np.ndarray,
+        new_obs: Any,
+        tails: np.ndarray | None = None,
+        totals: np.ndarray | None = None,
+        lengths: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, Any]:
+        """End the running episodes of `envs` now, as truncated, and start new episodes in their envs.
+
+        `tails` go to `EpisodeLog.end` (the discounted rest of episodes not stepped to their end). With `totals`
+        and `lengths` (each episode's reward and length as they would have been), the episodes are counted in
+        the logs as the env's Monitor would have counted them. Returns (mask of the envs ended, the
+        observations with the reset envs' first ones).
+        """
+        assert self.ep_info_buffer is not None  # made by _setup_learn
         self._episodes_seen += envs.size
+        if totals is not None and lengths is not None:
+            self._episode_num += envs.size
+            seconds = round((time.time_ns() - self.start_time) / 1e9, 6)
+            for total, length in zip(totals.tolist(), lengths.tolist(), strict=True):
+                self.ep_info_buffer.append({"r": round(total, 6), "l": int(length), "t": seconds})
+        if tails is not None:
+            tails = tails[~self._poisoned[envs]]
         kept, truncated = self._drop_poisoned(envs, np.ones(envs.size, dtype=bool))
-        self._log.end(kept, truncated)
+        self._log.end(kept, truncated, tails)
         new_obs = self._reset_envs(envs, new_obs)
-        cut = np.zeros(self._log.n_envs, dtype=bool)
-        cut[envs] = True
-        return cut, new_obs
+        ended = np.zeros(self._log.n_envs, dtype=bool)
+        ended[envs] = True
+        return ended, new_obs
 
     def _reset_envs(self, envs: np.ndarray, obs: Any) -> Any:
         """Reset single envs of the VecEnv where it allows it; the observations with their new first ones."""

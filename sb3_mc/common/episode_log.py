@@ -69,7 +69,7 @@ class EpisodeLog:
         self.t = 0
         self.start = np.zeros(n_envs, dtype=np.int64)
         self._oldest = 0
-        self._pending: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
+        self._pending: list[tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray | None]] = []
         self.n_pending = 0
         self.pending_steps = 0
         self.wait_fraction: float | None = None
@@ -92,7 +92,7 @@ class EpisodeLog:
     def _true_oldest(self) -> int:
         oldest = int(self.start.min())
         if self._pending:
-            oldest = min(oldest, min(int(starts.min()) for _, starts, _, _ in self._pending))
+            oldest = min(oldest, min(int(pending[1].min()) for pending in self._pending))
         return oldest
 
     def append(self, states: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
@@ -105,6 +105,14 @@ class EpisodeLog:
         self.actions[row] = actions
         self.rewards[row] = rewards
         self.t += 1
+
+    def reward_sums(self, envs: np.ndarray) -> np.ndarray:
+        """The sum of the rewards so far of each of these envs' running episodes (float64)."""
+        lengths = self.t - self.start[envs]
+        longest = int(lengths.max(initial=0))
+        valid = np.arange(longest)[:, None] < lengths[None, :]
+        flat = ring_positions(self.start[envs], envs, longest, self.capacity, self.n_envs)
+        return np.where(valid, self.rewards.take(flat), 0.0).sum(axis=0, dtype=np.float64)
 
     def longest(self) -> int:
         """Length of the longest running episode."""
@@ -128,13 +136,17 @@ class EpisodeLog:
             setattr(self, name, new)
         self.capacity = new_capacity
 
-    def end(self, envs: np.ndarray, truncated: np.ndarray) -> None:
-        """The running episodes of `envs` end with the last appended step; their next episodes start now."""
+    def end(self, envs: np.ndarray, truncated: np.ndarray, tails: np.ndarray | None = None) -> None:
+        """The running episodes of `envs` end with the last appended step; their next episodes start now.
+
+        `tails` (one per episode, float64) is added to each episode's last reward in the batch: what the rest of
+        an episode that was not stepped to its end would have earned, discounted to that step.
+        """
         starts = self.start[envs]
         steps = self.t * envs.size - int(starts.sum())  # the steps of these episodes, an exact integer
         if self.wait_fraction is not None and not self._pending and envs.size:
             self.due = self.t + max(1, int(self.wait_fraction * (steps / envs.size)))
-        self._pending.append((envs, starts, self.t, truncated))
+        self._pending.append((envs, starts, self.t, truncated, tails))
         self.n_pending += envs.size
         self.pending_steps += steps
         self.start[envs] = self.t
@@ -146,14 +158,18 @@ class EpisodeLog:
     def pop_pending(self) -> tuple[EpisodeBatch, np.ndarray]:
         """All pending episodes as one batch (in the order they ended), with their truncation flags."""
         ends: int | np.ndarray
+        tails: np.ndarray | None
         if len(self._pending) == 1:
-            envs, starts, end, truncated = self._pending[0]
+            envs, starts, end, truncated, tails = self._pending[0]
             ends = end
         else:
             envs = np.concatenate([p[0] for p in self._pending])
             starts = np.concatenate([p[1] for p in self._pending])
             ends = np.concatenate([np.full(p[0].size, p[2], dtype=np.int64) for p in self._pending])
             truncated = np.concatenate([p[3] for p in self._pending])
+            tails = None
+            if any(p[4] is not None for p in self._pending):
+                tails = np.concatenate([np.zeros(p[0].size) if p[4] is None else p[4] for p in self._pending])
         self._pending.clear()
         self.n_pending = 0
         self.pending_steps = 0
@@ -162,7 +178,10 @@ class EpisodeLog:
         longest = int(lengths.max()) if lengths.size else 0
         valid = np.arange(longest)[:, None] < lengths[None, :]
         flat = ring_positions(starts, envs, longest, self.capacity, self.n_envs)
-        return self._batch(starts, envs, lengths, valid, flat), truncated
+        batch = self._batch(starts, envs, lengths, valid, flat)
+        if tails is not None:
+            batch.rewards[lengths - 1, np.arange(lengths.size)] += tails
+        return batch, truncated
 
     def _batch(
         self, starts: np.ndarray, envs: np.ndarray, lengths: np.ndarray, valid: np.ndarray, flat: np.ndarray

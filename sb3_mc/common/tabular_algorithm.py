@@ -171,6 +171,7 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
         self._log: EpisodeLog | None = None
         self._at_start: np.ndarray | None = None
         self._long_episode_warned = False
+        self._long_cuts = 0  # episodes cut by max_episode_steps
         self._episode_cut: int | None = None
         self._can_reset_envs = True
         self._nonfinite_warned = False
@@ -293,6 +294,17 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
 
     def _on_learn_start(self) -> None:
         """Hook run once per `learn` call, after the env is ready."""
+
+    #: Whether `_end_known_episodes` is called after every step (a subclass sets it in `_on_learn_start`).
+    _ends_known_episodes = False
+
+    def _end_known_episodes(self, states: np.ndarray, new_obs: Any) -> tuple[np.ndarray | None, Any]:
+        """Hook: end the running episodes whose rest is known without stepping it (see `_end_as_truncated`).
+
+        `states` are the states the step acted in, `new_obs` the observations it returned. Returns (mask of the
+        envs whose episodes ended, or None; the observations, with the first ones of the envs started anew).
+        """
+        return None, new_obs
 
     def _check_starts(self) -> None:
         """With exploring starts, warn once if the env does not randomise its starts (said, or seen in play)."""
@@ -419,6 +431,10 @@ class TabularMonteCarlo(Persistence, NonfiniteRewards, LongEpisodeCuts, TrainLog
                         if log.n_pending:
                             self._update(callback)  # the cut episodes at once, and any others pending
                         starts = starts | cut
+                    if self._ends_known_episodes:
+                        known, new_obs = self._end_known_episodes(states, new_obs)
+                        if known is not None:
+                            starts = starts | known
                     self._at_start = starts
                     self._last_obs = new_obs  # type: ignore[assignment]  # SB3 types _last_obs narrower than VecEnvObs
                     recorded = True

@@ -17,7 +17,9 @@ from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
 from sb3_mc.common.start_placement import StartPlacer, start_placer
 from sb3_mc.common.tabular_algorithm import TabularMonteCarlo
+from sb3_mc.common.time_limits import env_time_limit
 from sb3_mc.common.user_warnings import warn
+from sb3_mc.mc_control.greedy_loops import GreedyLoops
 from sb3_mc.mc_control.racing_starts import RacingStarts
 from sb3_mc.mc_control.tabular_policy import TabularPolicy
 
@@ -33,7 +35,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
     states those episodes visited. Exploration comes from exploring starts (Sutton & Barto 5.3: the first action
     of every episode is uniformly random, the start state comes from the env), from an epsilon-soft behaviour
     (5.4), or both. Episodes cut by a time limit count as if they had ended there, so that the returns of a
-    policy that loops until the limit are as bad as they look and drive the greedy policy out of the loop.
+    policy that loops until the limit are as bad as they look and drive the greedy policy out of the loop. In a
+    deterministic env such a loop is not stepped to the limit: its returns are known once it closes (`cut_loops`).
 
     :param policy: "TabularPolicy" (or the class)
     :param env: a Gymnasium env, an env id or a VecEnv with tabular spaces (an id is made with random starts when
@@ -54,6 +57,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
     :param switch_margin: a state's greedy action changes only when another one's value exceeds it by more than
         this (0: plain greedy; exact ties are broken at random, seeded)
     :param learn_from_truncated: learn from episodes cut by a time limit, as if they had ended there
+    :param cut_loops: in an env that its model `P` says is deterministic, end a greedy episode when it comes back to
+        a state, with the returns of its loop repeated to the time limit, instead of stepping it there (first-visit
+        averages, epsilon 0, a DummyVecEnv or SubprocVecEnv; `greedy_loops`)
     :param max_episode_steps: learn from a running episode as truncated after this many steps and start anew:
         "auto" (only in envs without a time limit, after 2 steps per state, at least 100), an integer, or None
     :param episodes_per_update: learn once this many episodes have finished; None: 16 or 1024 steps' worth, with
@@ -86,6 +92,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         epsilon: float | Callable[[float], float] = 0.0,
         switch_margin: float = 0.0,
         learn_from_truncated: bool = True,
+        cut_loops: bool = True,
         max_episode_steps: int | str | None = "auto",
         episodes_per_update: int | None = None,
         nonfinite_rewards: str = "raise",
@@ -102,6 +109,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.switch_margin = switch_margin
         self.exploring_starts = exploring_starts
         self.start_rule = start_rule
+        self.cut_loops = cut_loops
+        self._loops: GreedyLoops | None = None
+        self._loops_ended = 0
         self._racing: RacingStarts | None = None
         self._placer: StartPlacer | None = None
         super().__init__(
@@ -132,6 +142,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.alpha = check_alpha(self.alpha)
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag(self.exploring_starts, "exploring_starts")
+        self.cut_loops = check_flag(getattr(self, "cut_loops", True), "cut_loops")  # absent from older saves
         if self.start_rule not in START_RULES:
             allowed = " or ".join(map(repr, START_RULES))
             raise HyperparameterError(f"start_rule must be {allowed}, got {self.start_rule!r}")
@@ -153,7 +164,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self._setup_q_tables(self.exploration_rate)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_placer"]  # it holds the env; learn finds it anew
+        # the placer holds the env, the loop finder a table per env; learn makes both anew
+        return [*super()._excluded_save_params(), "_placer", "_loops", "_ends_known_episodes"]
 
     def _switch_margin(self) -> float:
         return self.switch_margin
@@ -177,7 +189,21 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         return actions
 
     def _on_learn_start(self) -> None:
-        """With start_rule="racing", the racing statistics for this env (kept across learn calls), if it can place."""
+        """The loop finder (`cut_loops`) and, with start_rule="racing", the racing statistics for this env (kept
+        across learn calls), if it can place."""
+        self._loops = None
+        greedy_acts = callable(self.epsilon) or self.epsilon == 0.0  # a schedule may come down to 0
+        if (
+            self.cut_loops
+            and greedy_acts
+            and self.first_visit
+            and self.indexer.kind == "discrete"
+            and self.indexer.offset == 0
+        ):
+            limits = [limit for limit in (env_time_limit(self.env), self._episode_cut) if limit is not None]
+            horizon = min(limits) if limits else None
+            self._loops = GreedyLoops.for_env(self.env, self.n_states, horizon, self.gamma)
+        self._ends_known_episodes = self._loops is not None
         if self.start_rule != "racing":
             self._racing = None
             return
@@ -196,6 +222,17 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         racing = getattr(self, "_racing", None)
         if racing is None or not np.array_equal(racing.start_states, states) or racing.weights.size != self._q.size:
             self._racing = RacingStarts(self.n_states, self.n_actions, states)
+
+    def _end_known_episodes(self, states: np.ndarray, new_obs: Any) -> tuple[np.ndarray | None, Any]:
+        """End the greedy loops the step closed, with the returns of the loop repeated to the limit (`cut_loops`)."""
+        assert self._loops is not None and self._log is not None  # called only with a loop finder
+        if self.exploration_rate > 0.0:
+            return None, new_obs
+        ends = self._loops.closed(self._log, states, self.indexer.index_batch(new_obs), self._greedy)
+        if not ends.envs.size:
+            return None, new_obs
+        self._loops_ended += ends.envs.size
+        return self._end_as_truncated(ends.envs, new_obs, ends.tails, ends.totals, ends.lengths)
 
     def _race(self, states: np.ndarray, at_start: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Put the copies starting an episode where the racing rule says (once past its warm-up); their actions."""

@@ -90,6 +90,8 @@ CONTROL_CASES = [
     ({"recency_horizon": True}, "recency_horizon"),
     ({"first_visit": 1}, "first_visit"),
     ({"learn_from_truncated": "no"}, "learn_from_truncated"),
+    ({"cut_loops": "no"}, "cut_loops"),
+    ({"cut_loops": None}, "cut_loops"),
     ({"exploring_starts": "no"}, "exploring_starts"),
     ({"exploring_starts": 0}, "exploring_starts"),
     ({"exploring_starts": None}, "exploring_starts"),

@@ -75,6 +75,7 @@ ROWS: list[tuple[str, str]] = [
     (f"{GRID} --algo mc-off-policy --start-rule racing", "--start-rule is for --algo mc (exploring starts of control)"),
     (f"{GRID} --start-rule racing --no-exploring-starts", "start_rule='racing' chooses where exploring starts start"),
     (f"{GRID} --start-rule adaptive", "argument --start-rule: invalid choice: 'adaptive'"),
+    (f"{GRID} --algo mc-prediction --no-cut-loops", "--no-cut-loops is for --algo mc (the greedy loops of control)"),
     # ---------------------------------------------------------------------------------- train: the evaluated policy
     (
         f"{GRID} --algo mc-prediction --policy missing.zip",
