@@ -6,6 +6,7 @@ after each, the seconds so far and how many free cells have a greedy action with
 optimal one (value iteration's Q). With `--seconds S` it learns in chunks of 2M steps until S seconds instead.
 
 Run: python bench/bench_racing_30x30.py [--rules uniform racing] [--seeds 0] [--steps 128e6 | --seconds 60]
+         [--recency-horizon auto | None | EPISODES]
 """
 
 from __future__ import annotations
@@ -34,15 +35,23 @@ def line(rule: str, seed: int, model: MonteCarloControl, seconds: float, q: np.n
     greedy = np.asarray(model.greedy_policy)
     loss = q[free].max(axis=1) - q[free, greedy[free]]
     within = "  ".join(f"{int((loss <= tol).sum())}/{free.size} within {tol:g}" for tol in TOLERANCES)
-    steps = f"{model.num_timesteps / 1e6:6.0f}M steps"
+    steps = f"{model.num_timesteps / 1e6:6.0f}M steps ({model._episodes_seen / 1e6:.2f}M episodes)"
     return f"{rule:8} seed {seed}  {steps}  {seconds:5.0f} s  {within}  worst {float(loss.max()):.4f}"
 
 
-def run(rule: str, seed: int, steps: float | None, seconds: float | None, checks: int, q: np.ndarray) -> None:
+def run(
+    rule: str,
+    seed: int,
+    steps: float | None,
+    seconds: float | None,
+    checks: int,
+    q: np.ndarray,
+    horizon: float | str | None = "auto",
+) -> None:
     layout = open_grid(30)
     env = GridWorldVecEnv(256, seed=seed, exploring_starts=True, **layout)
     free = env.placeable_starts()
-    model = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule)
+    model = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule, recency_horizon=horizon)
     began = time.perf_counter()
     if seconds is None:
         assert steps is not None
@@ -62,11 +71,15 @@ def main() -> None:
     parser.add_argument("--steps", type=float, default=128e6)
     parser.add_argument("--seconds", type=float, default=None)
     parser.add_argument("--checks", type=int, default=4)
+    parser.add_argument("--recency-horizon", default="auto", help='"auto", "None" or a number of episodes')
     args = parser.parse_args()
+    horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
+    if horizon is None and args.recency_horizon != "None":
+        horizon = float(args.recency_horizon)
     q = np.asarray(value_iteration(GridWorldEnv(**open_grid(30)), gamma=GAMMA).Q)
     for seed in args.seeds:
         for rule in args.rules:
-            run(rule, seed, args.steps, args.seconds, args.checks, q)
+            run(rule, seed, args.steps, args.seconds, args.checks, q, horizon)
 
 
 if __name__ == "__main__":

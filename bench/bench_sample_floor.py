@@ -21,6 +21,13 @@ could at best do with only the returns of exploring starts. (MonteCarloControl d
 because an action collects the returns of every passing episode while it is greedy, and worse because those
 returns come from older policies.)
 
+Both floors again for starts chosen by the algorithm (`start_rule="racing"` chooses them by the doubt): each
+episode's start gives its pair one return, so the fewest episodes that give every worse pair of gap above a
+tolerance its z**2 * Var / gap**2 returns is their sum, against the hardest pair's need times the number of
+pairs with uniform starts. Printed at z = 2, and at the z that makes every such pair ranked right together with
+probability 0.9 (independent normal estimates: Phi(z)**pairs = 0.9), for the tolerances of the benches (1e-3,
+5e-3, 1e-2).
+
 Run: python bench/bench_sample_floor.py [--sizes 0 10 30 100] [--budgets 0=30000,50000 30=3000000 ...]
 """
 
@@ -33,6 +40,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.stats import norm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -127,8 +135,36 @@ def floor(n: int, world: tuple[envs.GridWorldEnv, DPResult, np.ndarray], budgets
         )
 
 
+TOLERANCES = (NEAR_TIE, 5e-3, 1e-2)
+
+
+def chosen_starts_floor(n: int, world: tuple[envs.GridWorldEnv, DPResult, np.ndarray]) -> None:
+    """Episodes that separate every worse pair above each tolerance: chosen starts (the sum) against uniform."""
+    env, solution, var = world
+    Q, V = solution.Q, solution.V
+    free = np.flatnonzero((env.layout.kind == FREE) & ~env.layout.is_terminal)
+    gaps = V[free][:, None] - Q[free]
+    for tol in TOLERANCES:
+        worse = gaps > tol
+        ratio = var[free][worse] / gaps[worse] ** 2
+        if ratio.size == 0:
+            continue
+        joint = float(norm.ppf(0.9 ** (1 / ratio.size)))
+        parts = []
+        for z in (2.0, joint):
+            parts.append(
+                f"z={z:.2f}: chosen {z * z * ratio.sum():,.0f}, uniform {z * z * ratio.max() * free.size * 4:,.0f}"
+            )
+        print(f"  episodes to separate the {ratio.size} pairs more than {tol:g} worse: " + "; ".join(parts))
+
+
 def start_gap_with_noise(
-    env: envs.GridWorldEnv, q_star: np.ndarray, best: np.ndarray, var: np.ndarray, returns: float, draws: int = 20
+    env: envs.GridWorldEnv,
+    q_star: np.ndarray,
+    best: np.ndarray,
+    var: np.ndarray,
+    returns: float,
+    draws: int = 20,
 ) -> tuple[float, float]:
     """Median and maximum relative start-value gap of greedy policies of unbiased estimates (see the docstring)."""
     rng = np.random.default_rng(0)
@@ -176,6 +212,7 @@ def main() -> None:
     for n in args.sizes:
         world = solved_world(n)
         floor(n, world, budgets.get(n, ()))
+        chosen_starts_floor(n, world)
         start_floor(world, budgets.get(n, ()))
 
 

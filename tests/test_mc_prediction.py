@@ -127,35 +127,29 @@ def test_exploring_starts_vec_env_matches_dp_in_every_free_cell(optimal_policy, 
     assert max_error(model, dp_values(optimal_policy)) < 0.02
 
 
-@pytest.fixture(scope="module")
-def env_id_models(optimal_policy) -> dict[bool, MonteCarloPrediction]:
-    """First- and every-visit prediction on the registered id with exploring starts, on the same data.
-
-    The policy is a fixed array and both models seed the env with the same seed, so they see exactly the
-    same episodes. A single Gymnasium env takes ~40 us a step, so the budget is smaller than on the vec env:
-    220k steps give ~4.6k first visits of cell 11 (standard error 0.0087) and ~9.6k of cell 6 (0.0065).
-    """
-    models = {}
-    for first_visit in (True, False):
-        model = MonteCarloPrediction(
-            optimal_policy, "GridWorld4x3-v0", exploring_starts=True, first_visit=first_visit, seed=3
-        )
-        seeded(model, 3).learn(220_000)
-        models[first_visit] = model
-    return models
-
-
-@pytest.mark.parametrize("first_visit", [True, False])
-def test_exploring_starts_env_id_matches_dp_in_every_free_cell(env_id_models, optimal_policy, first_visit):
-    model = env_id_models[first_visit]
+def test_exploring_starts_env_id_matches_dp_in_every_free_cell(optimal_policy):
+    # A single Gymnasium env takes ~40 us a step, so the budget is smaller than on the vec env: 220k steps give
+    # ~4.6k first visits of cell 11 (standard error 0.0087) and ~9.6k of cell 6 (0.0065). (Every-visit
+    # averages are checked against DP on the vec env above.)
+    model = MonteCarloPrediction(optimal_policy, "GridWorld4x3-v0", exploring_starts=True, seed=3)
+    seeded(model, 3).learn(220_000)
     assert model.env.get_attr("exploring_starts") == [False]  # random starts only inside learn: ...
     assert np.all(model.visit_counts[FREE_STATES] > 4_000)  # ... where they reached every free cell
     assert max_error(model, dp_values(optimal_policy)) < 0.02
 
 
-def test_every_visit_counts_at_least_first_visit_counts_on_the_same_data(env_id_models):
-    first, every = env_id_models[True], env_id_models[False]
-    assert first.num_timesteps == every.num_timesteps == 220_000
+def test_every_visit_counts_at_least_first_visit_counts_on_the_same_data(optimal_policy):
+    # The policy is a fixed array and both models seed the env with the same seed: the same episodes.
+    first, every = (
+        seeded(
+            MonteCarloPrediction(
+                optimal_policy, "GridWorld4x3-v0", exploring_starts=True, first_visit=first_visit, seed=3
+            ),
+            3,
+        ).learn(20_000)
+        for first_visit in (True, False)
+    )
+    assert first.num_timesteps == every.num_timesteps == 20_000
     assert first._episode_num == every._episode_num  # the same episodes
     assert np.all(every.visit_counts >= first.visit_counts)
     # Cells 6, 8, 9 and 4 are revisited whenever a move bumps into a wall or the obstacle.
