@@ -88,13 +88,14 @@ def test_cut_episodes_restart_in_a_random_state():
 
 
 def test_cliff_walking_is_solved_with_defaults():
-    # As `sb3-mc train --env CliffWalking-v1 --n-envs 8` makes it: ExploringStarts, no time limit, the "auto" cut.
-    # Optimal (-13, along the cliff) on seeds 0-7; a single env needs about twice the steps.
+    # As `sb3-mc train --env CliffWalking-v1 --n-envs 8` makes it: ExploringStarts, no time limit, the "auto" cut
+    # of 100 steps, and greedy loops ended where they close (deterministic by its model). Optimal (-13, along
+    # the cliff) on seeds 0-7 after 40k steps; with cut_loops=False three of those seeds still loop (-inf).
     env = make_vec_env(lambda: make_env("CliffWalking-v1", exploring_starts=True), n_envs=8, seed=0)
     model = MonteCarloControl("TabularPolicy", env, seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        model.learn(200_000)
+        model.learn(40_000)
     base = gym.make("CliffWalking-v1").unwrapped
     assert dp.policy_evaluation(base, model.greedy_policy, gamma=1.0)[36] == -13.0
 
@@ -118,3 +119,27 @@ def test_learning_from_truncated_episodes_says_nothing_of_them():
         warnings.simplefilter("error", UserWarning)
         model.learn(5_000)  # episodes end in holes and at the goal, rarely at the 100-step limit
     assert model.visited.sum() == 11
+
+
+def refusing_early_resets(env_id: str, n_envs: int = 1):
+    """The env id's envs with exploring starts, in SB3's Monitor made with allow_early_resets=False."""
+    make = lambda: make_env(env_id, exploring_starts=True)  # noqa: E731
+    return make_vec_env(make, n_envs=n_envs, seed=0, monitor_kwargs={"allow_early_resets": False})
+
+
+def test_a_monitor_that_refuses_early_resets_is_said_once_and_the_cut_episodes_go_on():
+    # CliffWalking has no time limit, so the "auto" cut ends a looping episode after 100 steps and resets its env;
+    # SB3's Monitor(allow_early_resets=False) refuses that reset with a RuntimeError.
+    model = MonteCarloControl("TabularPolicy", refusing_early_resets("CliffWalking-v1"), seed=0, cut_loops=False)
+    model.greedy_policy[:] = 3  # LEFT everywhere: a walk into the left wall, forever
+    with pytest.warns(UserWarning) as record:
+        model.learn(1_000)
+    refused = [str(w.message) for w in record if "refused to reset" in str(w.message)]
+    assert len(refused) == 1 and "allow early resets" in refused[0]  # Monitor's own words, passed on
+    assert model.num_timesteps == 1_000 and model._long_cuts >= 2
+
+
+def test_greedy_loops_are_stepped_where_the_monitor_refuses_early_resets():
+    model = MonteCarloControl("TabularPolicy", refusing_early_resets("Taxi-v4", n_envs=2), seed=5)
+    model.learn(1_000)  # no RuntimeError from the Monitor: nothing is reset early
+    assert model._loops is None and model.num_timesteps == 1_000

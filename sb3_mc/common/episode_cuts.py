@@ -101,8 +101,13 @@ class LongEpisodeCuts(BaseAlgorithm):
         assert self.env is not None  # called while learning
         try:
             results = self.env.env_method("reset", indices=envs.tolist())
-        except (AttributeError, NotImplementedError, TypeError, ValueError):
-            self._can_reset_envs = False
+        except (AttributeError, NotImplementedError, RuntimeError, TypeError, ValueError) as error:
+            self._can_reset_envs = False  # (SB3's Monitor with allow_early_resets=False raises a RuntimeError)
+            warn(
+                f"{type(self).__name__}: the VecEnv refused to reset one of its envs ({type(error).__name__}: "
+                f"{error}); episodes that sb3-mc ends early now go on from where their env is, as the first of "
+                "a new episode"
+            )
             return obs
         obs = copy_observations(obs)
         for i, result in zip(envs.tolist(), results, strict=True):

@@ -68,8 +68,11 @@ def loop_tail(rewards: np.ndarray, steps: int, gamma: float) -> float:
 
 def resettable_one_by_one(env: Any) -> bool:
     """Whether single envs of this VecEnv can be reset on their own and their episodes stay what the log says:
-    SB3's DummyVecEnv and SubprocVecEnv, with no VecEnvWrapper that keeps per-episode state of its own."""
-    return isinstance(env, (DummyVecEnv, SubprocVecEnv))
+    SB3's DummyVecEnv and SubprocVecEnv, with no VecEnvWrapper that keeps per-episode state of its own, whose
+    envs' Monitor (if any) allows a reset before the episode is done."""
+    if not isinstance(env, (DummyVecEnv, SubprocVecEnv)):
+        return False
+    return first_env_attr(env, "allow_early_resets", True) is not False
 
 
 class LoopEnds:
