@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,6 +76,7 @@ def resettable_one_by_one(env: Any) -> bool:
     return first_env_attr(env, "allow_early_resets", True) is not False
 
 
+@dataclass
 class LoopEnds:
     """The episodes a step's loops end: their envs, the tails to add to their last rewards, what to log.
 
@@ -84,8 +86,10 @@ class LoopEnds:
     :param lengths: each episode's length at the limit
     """
 
-    def __init__(self, envs: np.ndarray, tails: np.ndarray, totals: np.ndarray, lengths: np.ndarray) -> None:
-        self.envs, self.tails, self.totals, self.lengths = envs, tails, totals, lengths
+    envs: np.ndarray
+    tails: np.ndarray
+    totals: np.ndarray
+    lengths: np.ndarray
 
 
 class GreedyLoops:
