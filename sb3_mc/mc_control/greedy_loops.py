@@ -114,8 +114,9 @@ class GreedyLoops:
     def for_env(cls, env: Any, n_states: int, horizon: int | None, gamma: float) -> GreedyLoops | None:
         """The loop finder for this VecEnv, or None when its loops cannot be skipped: not deterministic by its
         model, no horizon (a loop without one never ends), too large a table, or single envs not resettable."""
-        if horizon is None or not resettable_one_by_one(env) or env.num_envs * n_states > MAX_VISIT_TABLE:
-            return None
+        too_large = env.num_envs * n_states > MAX_VISIT_TABLE or n_states * env.action_space.n > MAX_MODEL_PAIRS
+        if horizon is None or too_large or not resettable_one_by_one(env):
+            return None  # (a model too large to read is not fetched: a SubprocVecEnv would pickle it over)
         if not is_deterministic(first_env_attr(env, "P"), n_states):
             return None
         return cls(env.num_envs, n_states, horizon, gamma)
