@@ -78,18 +78,17 @@ def resettable_one_by_one(env: Any) -> bool:
 
 @dataclass
 class LoopEnds:
-    """The episodes a step's loops end: their envs, the tails to add to their last rewards, what to log.
+    """The episodes a step's loops end (each would have run to the horizon): their envs, the tails to add to
+    their last rewards, and their rewards for the logs.
 
     :param envs: the envs whose running episodes end
     :param tails: gamma times the discounted rest of each episode (added to its last reward)
     :param totals: each episode's undiscounted reward as it would have been at the limit
-    :param lengths: each episode's length at the limit
     """
 
     envs: np.ndarray
     tails: np.ndarray
     totals: np.ndarray
-    lengths: np.ndarray
 
 
 class GreedyLoops:
@@ -133,7 +132,7 @@ class GreedyLoops:
         self.last_visit[self._envs, acted] = step
         before = self.last_visit[self._envs, next_states]
         candidates = np.flatnonzero(before >= log.start)
-        ends: list[tuple[int, float, float, int]] = []
+        ends: list[tuple[int, float, float]] = []
         for i, first in zip(candidates.tolist(), before[candidates].tolist(), strict=True):
             rows = np.arange(first, log.t) % log.capacity
             if not np.array_equal(log.actions[rows, i], greedy[log.states[rows, i]]):
@@ -144,12 +143,12 @@ class GreedyLoops:
                 continue
             loop = log.rewards[rows, i].astype(np.float64)
             rest = loop_tail(loop, remaining, self.gamma)
-            total = float(log.reward_sums(np.array([i]))[0]) + loop_tail(loop, remaining, 1.0)
+            undiscounted = rest if self.gamma == 1.0 else loop_tail(loop, remaining, 1.0)
+            total = float(log.reward_sums(np.array([i]))[0]) + undiscounted
             if not (math.isfinite(rest) and math.isfinite(total)):
                 continue
-            ends.append((i, self.gamma * rest, total, self.horizon))
+            ends.append((i, self.gamma * rest, total))
         if not ends:
-            empty = np.zeros(0)
-            return LoopEnds(np.zeros(0, dtype=np.int64), empty, empty, np.zeros(0, dtype=np.int64))
-        envs, tails, totals, lengths = zip(*ends, strict=True)
-        return LoopEnds(np.array(envs), np.array(tails), np.array(totals), np.array(lengths))
+            return LoopEnds(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+        envs, tails, totals = zip(*ends, strict=True)
+        return LoopEnds(np.array(envs), np.array(tails), np.array(totals))

@@ -232,7 +232,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         if not ends.envs.size:
             return None, new_obs
         self._loops_ended += ends.envs.size
-        return self._end_as_truncated(ends.envs, new_obs, ends.tails, ends.totals, ends.lengths)
+        lengths = np.full(ends.envs.size, self._loops.horizon)  # each would have run to the limit
+        return self._end_as_truncated(ends.envs, new_obs, ends.tails, ends.totals, lengths)
 
     def _race(self, states: np.ndarray, at_start: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Put the copies starting an episode where the racing rule says (once past its warm-up); their actions."""
