@@ -3,10 +3,16 @@
 `GridWorldVecEnv(256, exploring_starts=True)` on the open 30x30 layout of `bench_scale.py` (gamma 0.999,
 MonteCarloControl defaults otherwise). Learns in `--checks` equal chunks of `--steps` env steps and prints,
 after each, the seconds so far and how many free cells have a greedy action within 1e-2, 5e-3 and 1e-3 of the
-optimal one (value iteration's Q). With `--seconds S` it learns in chunks of 2M steps until S seconds instead.
+optimal one (value iteration's Q), and of the cells more than 1e-2 off, how many are so by the exact values of
+the greedy policy itself (the others are right for the policy as it is: the cells after them are what is off).
+With `--seconds S` it learns in chunks of 2M steps until S seconds instead.
+
+With `--refresh-returns N` it runs a probe that is not in the library: when an update changes a state's greedy
+action to one worth more than `--refresh-gain` more, the pairs whose moves can lead into that state (read off the
+env's model) keep the weight of at most N fresh returns, since their returns were earned under the old action.
 
 Run: python bench/bench_racing_30x30.py [--rules uniform racing] [--seeds 0] [--steps 128e6 | --seconds 60]
-         [--recency-horizon auto | None | EPISODES]
+         [--recency-horizon auto | None | EPISODES] [--refresh-returns 1000 --refresh-gain 0.003]
 """
 
 from __future__ import annotations
@@ -25,18 +31,56 @@ from bench_scale import GAMMA, open_grid  # noqa: E402
 
 from envs import GridWorldEnv, GridWorldVecEnv  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
-from sb3_mc.dp import value_iteration  # noqa: E402
+from sb3_mc.common.episode_log import EpisodeBatch  # noqa: E402
+from sb3_mc.dp import policy_evaluation, tabular_model, value_iteration  # noqa: E402
 
 TOLERANCES = (1e-2, 5e-3, 1e-3)
 
 
+class RefreshingControl(MonteCarloControl):
+    """The `--refresh-returns` probe: MonteCarloControl whose updates cap the weight of the pairs leading into a
+    state whose greedy action has just changed to a better one (the class attributes are set by `main`)."""
+
+    refresh_returns = 0.0
+    refresh_gain = 0.0
+    leading_into: list[np.ndarray] = []  # per state, the pair keys (state * actions + action) that can move there
+
+    def _train(self, batch: EpisodeBatch) -> None:
+        before = self._greedy.copy()
+        super()._train(batch)
+        changed = np.flatnonzero(self._greedy != before)
+        gain = self._q[changed, self._greedy[changed]] - self._q[changed, before[changed]]
+        changed = changed[gain > self.refresh_gain]
+        if changed.size and self._clock is not None:
+            keys = np.unique(np.concatenate([self.leading_into[state] for state in changed]))
+            limit = self.refresh_returns * self._clock.weight(self._episodes_seen, [])
+            self._w_flat[keys] = np.minimum(self._w_flat[keys], limit)
+
+
+def leading_into(world: GridWorldEnv) -> list[np.ndarray]:
+    """For each state, the (state, action) keys whose moves can end in it (other than staying put)."""
+    n_states, n_actions = int(world.observation_space.n), int(world.action_space.n)
+    into: list[list[int]] = [[] for _ in range(n_states)]
+    for state in range(n_states):
+        for action in range(n_actions):
+            for probability, after, _, _ in world.P[state][action]:
+                if probability > 0 and after != state:
+                    into[after].append(state * n_actions + action)
+    return [np.unique(np.asarray(keys, dtype=np.int64)) for keys in into]
+
+
 def line(rule: str, seed: int, model: MonteCarloControl, seconds: float, q: np.ndarray, free: np.ndarray) -> str:
-    """One printed check: steps, seconds, and the free cells whose greedy action is within each tolerance."""
+    """One printed check: steps, seconds, the free cells whose greedy action is within each tolerance, and how
+    many of those more than 1e-2 off are so for the greedy policy's own values too (Q of the policy, exact)."""
     greedy = np.asarray(model.greedy_policy)
     loss = q[free].max(axis=1) - q[free, greedy[free]]
     within = "  ".join(f"{int((loss <= tol).sum())}/{free.size} within {tol:g}" for tol in TOLERANCES)
     steps = f"{model.num_timesteps / 1e6:6.0f}M steps ({model._episodes_seen / 1e6:.2f}M episodes)"
-    return f"{rule:8} seed {seed}  {steps}  {seconds:5.0f} s  {within}  worst {float(loss.max()):.4f}"
+    world = tabular_model(GridWorldEnv(**open_grid(30)))
+    own = world.R + GAMMA * (world.P_csr @ policy_evaluation(world, greedy, GAMMA)).reshape(q.shape)
+    own_loss = own[free].max(axis=1) - own[free, greedy[free]]
+    off = f"off for their own policy {int(((loss > 1e-2) & (own_loss > 1e-2)).sum())}/{int((loss > 1e-2).sum())}"
+    return f"{rule:15} seed {seed}  {steps}  {seconds:5.0f} s  {within}  worst {float(loss.max()):.4f}  {off}"
 
 
 def run(
@@ -51,17 +95,20 @@ def run(
     layout = open_grid(30)
     env = GridWorldVecEnv(256, seed=seed, exploring_starts=True, **layout)
     free = env.placeable_starts()
-    model = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule, recency_horizon=horizon)
+    refresh = RefreshingControl.refresh_returns > 0
+    algorithm = RefreshingControl if refresh else MonteCarloControl
+    label = f"{rule}+refresh" if refresh else rule
+    model = algorithm("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule, recency_horizon=horizon)
     began = time.perf_counter()
     if seconds is None:
         assert steps is not None
         for _ in range(checks):
             model.learn(int(steps) // checks, reset_num_timesteps=False)
-            print(line(rule, seed, model, time.perf_counter() - began, q, free), flush=True)
+            print(line(label, seed, model, time.perf_counter() - began, q, free), flush=True)
         return
     while time.perf_counter() - began < seconds:
         model.learn(2_000_000, reset_num_timesteps=False)
-    print(line(rule, seed, model, time.perf_counter() - began, q, free), flush=True)
+    print(line(label, seed, model, time.perf_counter() - began, q, free), flush=True)
 
 
 def main() -> None:
@@ -72,7 +119,13 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=None)
     parser.add_argument("--checks", type=int, default=4)
     parser.add_argument("--recency-horizon", default="auto", help='"auto", "None" or a number of episodes')
+    parser.add_argument("--refresh-returns", type=float, default=0.0, help="the probe's cap (0: off)")
+    parser.add_argument("--refresh-gain", type=float, default=0.003, help="the greedy change that triggers it")
     args = parser.parse_args()
+    if args.refresh_returns > 0 and "racing" in args.rules:
+        parser.error("--refresh-returns caps the Q table's weights only, not racing's statistics: use --rules uniform")
+    RefreshingControl.refresh_returns, RefreshingControl.refresh_gain = args.refresh_returns, args.refresh_gain
+    RefreshingControl.leading_into = leading_into(GridWorldEnv(**open_grid(30)))
     horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
     if horizon is None and args.recency_horizon != "None":
         horizon = float(args.recency_horizon)
