@@ -32,7 +32,8 @@ from bench_scale import GAMMA, open_grid  # noqa: E402
 from envs import GridWorldEnv, GridWorldVecEnv  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
 from sb3_mc.common.episode_log import EpisodeBatch  # noqa: E402
-from sb3_mc.dp import policy_evaluation, tabular_model, value_iteration  # noqa: E402
+from sb3_mc.dp import TabularModel, policy_evaluation, tabular_model, value_iteration  # noqa: E402
+from sb3_mc.dp.model import _backup  # noqa: E402
 
 TOLERANCES = (1e-2, 5e-3, 1e-3)
 
@@ -69,15 +70,16 @@ def leading_into(world: GridWorldEnv) -> list[np.ndarray]:
     return [np.unique(np.asarray(keys, dtype=np.int64)) for keys in into]
 
 
-def line(rule: str, seed: int, model: MonteCarloControl, seconds: float, q: np.ndarray, free: np.ndarray) -> str:
+def line(
+    rule: str, seed: int, model: MonteCarloControl, seconds: float, world: TabularModel, q: np.ndarray, free: np.ndarray
+) -> str:
     """One printed check: steps, seconds, the free cells whose greedy action is within each tolerance, and how
     many of those more than 1e-2 off are so for the greedy policy's own values too (Q of the policy, exact)."""
     greedy = np.asarray(model.greedy_policy)
     loss = q[free].max(axis=1) - q[free, greedy[free]]
     within = "  ".join(f"{int((loss <= tol).sum())}/{free.size} within {tol:g}" for tol in TOLERANCES)
     steps = f"{model.num_timesteps / 1e6:6.0f}M steps ({model._episodes_seen / 1e6:.2f}M episodes)"
-    world = tabular_model(GridWorldEnv(**open_grid(30)))
-    own = world.R + GAMMA * (world.P_csr @ policy_evaluation(world, greedy, GAMMA)).reshape(q.shape)
+    own = _backup(world, policy_evaluation(world, greedy, GAMMA), GAMMA)
     own_loss = own[free].max(axis=1) - own[free, greedy[free]]
     off = f"off for their own policy {int(((loss > 1e-2) & (own_loss > 1e-2)).sum())}/{int((loss > 1e-2).sum())}"
     return f"{rule:15} seed {seed}  {steps}  {seconds:5.0f} s  {within}  worst {float(loss.max()):.4f}  {off}"
@@ -89,6 +91,7 @@ def run(
     steps: float | None,
     seconds: float | None,
     checks: int,
+    world: TabularModel,
     q: np.ndarray,
     horizon: float | str | None = "auto",
 ) -> None:
@@ -104,11 +107,11 @@ def run(
         assert steps is not None
         for _ in range(checks):
             model.learn(int(steps) // checks, reset_num_timesteps=False)
-            print(line(label, seed, model, time.perf_counter() - began, q, free), flush=True)
+            print(line(label, seed, model, time.perf_counter() - began, world, q, free), flush=True)
         return
     while time.perf_counter() - began < seconds:
         model.learn(2_000_000, reset_num_timesteps=False)
-    print(line(label, seed, model, time.perf_counter() - began, q, free), flush=True)
+    print(line(label, seed, model, time.perf_counter() - began, world, q, free), flush=True)
 
 
 def main() -> None:
@@ -125,14 +128,16 @@ def main() -> None:
     if args.refresh_returns > 0 and "racing" in args.rules:
         parser.error("--refresh-returns caps the Q table's weights only, not racing's statistics: use --rules uniform")
     RefreshingControl.refresh_returns, RefreshingControl.refresh_gain = args.refresh_returns, args.refresh_gain
-    RefreshingControl.leading_into = leading_into(GridWorldEnv(**open_grid(30)))
+    grid = GridWorldEnv(**open_grid(30))
+    RefreshingControl.leading_into = leading_into(grid)
     horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
     if horizon is None and args.recency_horizon != "None":
         horizon = float(args.recency_horizon)
-    q = np.asarray(value_iteration(GridWorldEnv(**open_grid(30)), gamma=GAMMA).Q)
+    world = tabular_model(grid)
+    q = np.asarray(value_iteration(world, gamma=GAMMA).Q)
     for seed in args.seeds:
         for rule in args.rules:
-            run(rule, seed, args.steps, args.seconds, args.checks, q, horizon)
+            run(rule, seed, args.steps, args.seconds, args.checks, world, q, horizon)
 
 
 if __name__ == "__main__":
