@@ -58,16 +58,12 @@ class RefreshingControl(MonteCarloControl):
             self._w_flat[keys] = np.minimum(self._w_flat[keys], limit)
 
 
-def leading_into(world: GridWorldEnv) -> list[np.ndarray]:
-    """For each state, the (state, action) keys whose moves can end in it (other than staying put)."""
-    n_states, n_actions = int(world.observation_space.n), int(world.action_space.n)
-    into: list[list[int]] = [[] for _ in range(n_states)]
-    for state in range(n_states):
-        for action in range(n_actions):
-            for probability, after, _, _ in world.P[state][action]:
-                if probability > 0 and after != state:
-                    into[after].append(state * n_actions + action)
-    return [np.unique(np.asarray(keys, dtype=np.int64)) for keys in into]
+def leading_into(world: TabularModel) -> list[np.ndarray]:
+    """For each state, the (state, action) keys whose moves can continue in it (other than staying put), read off
+    the model's continuation probabilities (a terminal state has none, but no greedy action changes there)."""
+    by_next = world.P_csr.tocsc()
+    into = np.split(by_next.indices, by_next.indptr[1:-1])
+    return [np.unique(keys[keys // world.n_actions != state]) for state, keys in enumerate(into)]
 
 
 def line(
@@ -128,12 +124,11 @@ def main() -> None:
     if args.refresh_returns > 0 and "racing" in args.rules:
         parser.error("--refresh-returns caps the Q table's weights only, not racing's statistics: use --rules uniform")
     RefreshingControl.refresh_returns, RefreshingControl.refresh_gain = args.refresh_returns, args.refresh_gain
-    grid = GridWorldEnv(**open_grid(30))
-    RefreshingControl.leading_into = leading_into(grid)
+    world = tabular_model(GridWorldEnv(**open_grid(30)))
+    RefreshingControl.leading_into = leading_into(world)
     horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
     if horizon is None and args.recency_horizon != "None":
         horizon = float(args.recency_horizon)
-    world = tabular_model(grid)
     q = np.asarray(value_iteration(world, gamma=GAMMA).Q)
     for seed in args.seeds:
         for rule in args.rules:
