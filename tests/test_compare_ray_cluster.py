@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -27,6 +28,7 @@ pytestmark = [pytest.mark.ray, pytest.mark.skipif(importlib.util.find_spec("ray"
 
 RAY = str(Path(sys.executable).with_name("ray"))  # the venv's `ray` command
 START_SECONDS = 60.0  # the most a node may take to join
+TOKEN_PATH = "RAY_AUTH_TOKEN_PATH"  # the file of the authentication token that Ray reads, when it asks for one
 
 
 def free_port() -> int:
@@ -80,21 +82,29 @@ def cluster() -> Iterator[tuple[str, Path]]:
     marks.mkdir()
     # the nodes' workers find the test's gym package on PYTHONPATH, as a cluster's would have it installed
     environment = {**os.environ, MARKS: str(marks), "PYTHONPATH": os.pathsep.join([str(TESTS), *sys.path[1:]])}
+    # Ray 2.61 starts a cluster only with an authentication token, the same on every node and on the driver
+    # (`ray get-auth-token --generate` makes one in ~/.ray); here a token of the cluster's own, by RAY_AUTH_TOKEN_PATH
+    token = folder / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    environment[TOKEN_PATH] = str(token)
+    driver = pytest.MonkeyPatch()
+    driver.setenv(TOKEN_PATH, str(token))  # for this process's ray.init, until the cluster stops
     port = free_port()
     address = f"127.0.0.1:{port}"
-    head = start_node(
-        [
-            "--head",
-            f"--port={port}",
-            f"--ray-client-server-port={free_port()}",
-            f"--dashboard-agent-listen-port={free_port()}",
-            "--include-dashboard=false",
-            f"--temp-dir={folder / 'ray'}",
-        ],
-        environment,
-    )
-    nodes = [head]
+    nodes: list[subprocess.Popen] = []
     try:
+        head = start_node(
+            [
+                "--head",
+                f"--port={port}",
+                f"--ray-client-server-port={free_port()}",
+                f"--dashboard-agent-listen-port={free_port()}",
+                "--include-dashboard=false",
+                f"--temp-dir={folder / 'ray'}",
+            ],
+            environment,
+        )
+        nodes.append(head)
         deadline = time.monotonic() + START_SECONDS
         wait_for_port(port, head, deadline)
         nodes.append(start_node([f"--address={address}", f"--dashboard-agent-listen-port={free_port()}"], environment))
@@ -110,6 +120,7 @@ def cluster() -> Iterator[tuple[str, Path]]:
         yield address, marks
     finally:
         stop(nodes)
+        driver.undo()
         shutil.rmtree(folder, ignore_errors=True)
 
 
