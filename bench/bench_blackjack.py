@@ -9,7 +9,9 @@ and compared with the optimum and with Sutton & Barto's Figure 5.2 (share of its
 3. For contrast, exploring starts over the textbook's Example 5.3 hands only (sums 12-21): the hands of 4-11,
    which Gymnasium's deal does give, are never learnt.
 
-Run: python bench/bench_blackjack.py [--seeds 2] [--vec-seeds 5] [--skip real]
+`--refresh-returns None 1000` runs each part with each of MonteCarloControl's `refresh_returns` in turn.
+
+Run: python bench/bench_blackjack.py [--seeds 2] [--vec-seeds 5] [--skip real] [--refresh-returns None 1000]
 """
 
 from __future__ import annotations
@@ -35,14 +37,14 @@ def judge(model: MonteCarloControl) -> tuple[float, float]:
     return bm.policy_start_value(policy, bm.Rules(sab=True)), bm.figure_5_2_agreement(policy)
 
 
-def report(title: str, make_env, seeds: int) -> None:
+def report(title: str, make_env, seeds: int, refresh_returns: int | None = None) -> None:
     optimum = bm.policy_start_value(bm.FIGURE_5_2_POLICY, bm.Rules(sab=True))
-    print(f"\n{title}")
+    print(f"\n{title}" + ("" if refresh_returns is None else f", refresh_returns={refresh_returns}"))
     print(" seed   value   gap to optimum   Figure 5.2   seconds   hands")
     gaps, agreements, seconds = [], [], []
     for seed in range(seeds):
         began = time.perf_counter()
-        model = MonteCarloControl("TabularPolicy", make_env(seed), seed=seed)
+        model = MonteCarloControl("TabularPolicy", make_env(seed), seed=seed, refresh_returns=refresh_returns)
         model.learn(STEPS)
         elapsed = time.perf_counter() - began
         value, agreement = judge(model)
@@ -64,30 +66,41 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2, help="seeds on the real env (about 75 s each)")
     parser.add_argument("--vec-seeds", type=int, default=5, help="seeds on BlackjackVecEnv (about 2 s each)")
     parser.add_argument("--skip", nargs="*", default=[], choices=["real", "vec", "book"])
+    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns: "None" or N, each')
     args = parser.parse_args()
+    refreshes = [None if value == "None" else int(float(value)) for value in args.refresh_returns]
     warnings.simplefilter("ignore", UserWarning)
     optimum = bm.policy_start_value(bm.FIGURE_5_2_POLICY, bm.Rules(sab=True))
     print(
         f"optimum on Blackjack-v1 (sab=True): {optimum:.4f} a hand "
         f"(sab=False: {bm.policy_start_value(bm.FIGURE_5_2_POLICY):.4f}); {STEPS:,} steps per run"
     )
+    for refresh in refreshes:
+        parts(args, refresh)
+
+
+def parts(args: argparse.Namespace, refresh: int | None) -> None:
+    """The parts not skipped, with this refresh_returns."""
     if "real" not in args.skip:
         report(
             "[1] real Blackjack-v1, ExploringStarts, DummyVecEnv of 8",
             lambda seed: make_vec_env("Blackjack-v1", n_envs=8, seed=seed, wrapper_class=ExploringStarts),
             args.seeds,
+            refresh,
         )
     if "vec" not in args.skip:
         report(
             "[2] BlackjackVecEnv(512, exploring_starts=True)",
             lambda seed: BlackjackVecEnv(512, seed=seed, exploring_starts=True),
             args.vec_seeds,
+            refresh,
         )
     if "book" not in args.skip:
         report(
             "[3] BlackjackVecEnv(512), starts over Example 5.3's hands only (sums 12-21)",
             lambda seed: BlackjackVecEnv(512, seed=seed, start_states=EXAMPLE_5_3),
             args.vec_seeds,
+            refresh,
         )
 
 

@@ -14,7 +14,9 @@ within 1e-9 of max Q* count). FrozenLake uses gamma = 0.99: at gamma = 1 the dyn
 (1.0 on 8x8) needs episodes far longer than the env's time limit, so it is not a target a time-limited learner
 can reach; at 0.99 the optimum is what the limited episodes can earn.
 
-Run: python bench/bench_foreign_envs.py [--seeds 3] [--only FrozenLake-v1 ...]
+`--refresh-returns None 1000` runs every case with each of MonteCarloControl's `refresh_returns` in turn.
+
+Run: python bench/bench_foreign_envs.py [--seeds 3] [--only FrozenLake-v1 ...] [--refresh-returns None 1000]
 """
 
 from __future__ import annotations
@@ -127,10 +129,10 @@ def make_training_env(case: Case, seed: int):
     )
 
 
-def run(case: Case, seed: int) -> dict[str, float]:
+def run(case: Case, seed: int, **extra: Any) -> dict[str, float]:
     began = time.perf_counter()
     model = MonteCarloControl(
-        "TabularPolicy", make_training_env(case, seed), gamma=case.gamma, seed=seed, **case.model_kwargs
+        "TabularPolicy", make_training_env(case, seed), gamma=case.gamma, seed=seed, **case.model_kwargs, **extra
     )
     model.learn(case.steps)
     seconds = time.perf_counter() - began
@@ -142,7 +144,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--only", nargs="*", default=None, help="names (prefixes) of the cases to run")
+    parser.add_argument(
+        "--refresh-returns", nargs="*", default=[], help='refresh_returns to run each case with: "None" or N'
+    )
     args = parser.parse_args()
+    refreshes = [{"refresh_returns": None if value == "None" else int(float(value))} for value in args.refresh_returns]
     import gym_classics2
 
     if "19Walk-v0" not in gym.registry:
@@ -152,14 +158,21 @@ def main() -> None:
     for case in CASES:
         if args.only and not any(case.name.startswith(o) for o in args.only):
             continue
-        results = [run(case, seed) for seed in range(args.seeds)]
-        med = {k: statistics.median(r[k] for r in results) for k in results[0]}
-        solved = sum(abs(r["value"] - r["optimum"]) <= 1e-3 * max(1.0, abs(r["optimum"])) for r in results)
-        print(
-            f"{case.name:<40} {med['steps']:>10,.0f} {med['seconds']:>8.1f} {med['value']:>9.4f} "
-            f"{med['optimum']:>9.4f} {med['share']:>14.2f}  {solved}/{len(results)}",
-            flush=True,
-        )
+        for extra in refreshes or [{}]:
+            results = [run(case, seed, **extra) for seed in range(args.seeds)]
+            name = case.name + "".join(f", refresh {value}" for value in extra.values())
+            print_row(name, results)
+
+
+def print_row(name: str, results: list[dict[str, float]]) -> None:
+    """The medians over seeds of one case, and how many seeds are within 1e-3 of the optimum."""
+    med = {k: statistics.median(r[k] for r in results) for k in results[0]}
+    solved = sum(abs(r["value"] - r["optimum"]) <= 1e-3 * max(1.0, abs(r["optimum"])) for r in results)
+    print(
+        f"{name:<40} {med['steps']:>10,.0f} {med['seconds']:>8.1f} {med['value']:>9.4f} "
+        f"{med['optimum']:>9.4f} {med['share']:>14.2f}  {solved}/{len(results)}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -119,14 +119,23 @@ class ForGoodWatch(BaseCallback):
         return episodes < self.episodes
 
 
-def for_good_runs(seeds: int, n_envs: int, episodes: int, start_rule: str = "uniform", first_seed: int = 0) -> None:
+def for_good_runs(
+    seeds: int,
+    n_envs: int,
+    episodes: int,
+    start_rule: str = "uniform",
+    first_seed: int = 0,
+    refresh_returns: int | None = None,
+) -> None:
     env = envs.GridWorldEnv()
     solution = value_iteration(env, gamma=GAMMA)
     free = env.layout.start_states
     firsts, last_misses, cells = [], [], set()
     for seed in range(first_seed, first_seed + seeds):
         vec = envs.GridWorldVecEnv(n_envs, seed=seed, exploring_starts=True)
-        model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed, start_rule=start_rule)
+        model = MonteCarloControl(
+            "TabularPolicy", vec, gamma=GAMMA, seed=seed, start_rule=start_rule, refresh_returns=refresh_returns
+        )
         watch = ForGoodWatch(solution.policy, free, episodes)
         model.learn(10**10, callback=watch)
         firsts.append(watch.first)
@@ -134,8 +143,9 @@ def for_good_runs(seeds: int, n_envs: int, episodes: int, start_rule: str = "uni
         cells.update(env.layout.cell(int(free[i])) for i in watch.late_misses)
     reached = [f for f in firsts if f is not None]
     print(
-        f"\n[1b] the same, runs of {episodes:,} episodes, start_rule={start_rule!r}, seeds {first_seed}-"
-        f"{first_seed + seeds - 1}: optimal for good after (episodes)"
+        f"\n[1b] the same, runs of {episodes:,} episodes, start_rule={start_rule!r},"
+        f" refresh_returns={refresh_returns}, "
+        f"seeds {first_seed}-{first_seed + seeds - 1}: optimal for good after (episodes)"
     )
     print(f" first hit: {firsts}")
     print(f" last non-optimal check: {last_misses}")
@@ -231,6 +241,9 @@ def main() -> None:
     parser.add_argument("--start-rule", default="uniform", choices=["uniform", "racing"], help="for the for-good runs")
     parser.add_argument("--seeds", type=int, default=None, help="seeds of the for-good runs (default 10, --quick 3)")
     parser.add_argument("--first-seed", type=int, default=0, help="the first seed of the for-good runs")
+    parser.add_argument(
+        "--refresh-returns", nargs="+", default=["None"], help='refresh_returns of the for-good runs: "None" or N, each'
+    )
     args = parser.parse_args()
     warnings.simplefilter("ignore", UserWarning)
     seeds = 3 if args.quick else 10
@@ -238,7 +251,9 @@ def main() -> None:
         goal_runs(seeds, 64, budget=3_000_000)
     if "for-good" not in args.skip:
         episodes = 20_000 if args.quick else 200_000
-        for_good_runs(args.seeds or seeds, 64, episodes, args.start_rule, args.first_seed)
+        for refresh in args.refresh_returns:
+            refresh_returns = None if refresh == "None" else int(float(refresh))
+            for_good_runs(args.seeds or seeds, 64, episodes, args.start_rule, args.first_seed, refresh_returns)
     rate = None
     if "throughput" not in args.skip:
         rate = throughput(1024, 1_000_000 if args.quick else 4_000_000, 3)

@@ -7,12 +7,12 @@ optimal one (value iteration's Q), and of the cells more than 1e-2 off, how many
 the greedy policy itself (the others are right for the policy as it is: the cells after them are what is off).
 With `--seconds S` it learns in chunks of 2M steps until S seconds instead.
 
-With `--refresh-returns N` it runs a probe that is not in the library: when an update changes a state's greedy
-action to one worth more than `--refresh-gain` more, the pairs whose moves can lead into that state (read off the
-env's model) keep the weight of at most N fresh returns, since their returns were earned under the old action.
+`--refresh-returns None 1000` runs each rule and seed with each of MonteCarloControl's `refresh_returns`
+(None: off; N: the pairs leading into a state whose greedy action has just risen by more than `--refresh-gain`
+keep at most N fresh returns' weight), one after the other in this process.
 
 Run: python bench/bench_racing_30x30.py [--rules uniform racing] [--seeds 0] [--steps 128e6 | --seconds 60]
-         [--recency-horizon auto | None | EPISODES] [--refresh-returns 1000 --refresh-gain 0.003]
+         [--recency-horizon auto | None | EPISODES] [--refresh-returns None 1000] [--refresh-gain 0.003]
 """
 
 from __future__ import annotations
@@ -31,39 +31,10 @@ from bench_scale import GAMMA, open_grid  # noqa: E402
 
 from envs import GridWorldEnv, GridWorldVecEnv  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
-from sb3_mc.common.episode_log import EpisodeBatch  # noqa: E402
 from sb3_mc.dp import TabularModel, policy_evaluation, tabular_model, value_iteration  # noqa: E402
 from sb3_mc.dp.model import _backup  # noqa: E402
 
 TOLERANCES = (1e-2, 5e-3, 1e-3)
-
-
-class RefreshingControl(MonteCarloControl):
-    """The `--refresh-returns` probe: MonteCarloControl whose updates cap the weight of the pairs leading into a
-    state whose greedy action has just changed to a better one (the class attributes are set by `main`)."""
-
-    refresh_returns = 0.0
-    refresh_gain = 0.0
-    leading_into: list[np.ndarray] = []  # per state, the pair keys (state * actions + action) that can move there
-
-    def _train(self, batch: EpisodeBatch) -> None:
-        before = self._greedy.copy()
-        super()._train(batch)
-        changed = np.flatnonzero(self._greedy != before)
-        gain = self._q[changed, self._greedy[changed]] - self._q[changed, before[changed]]
-        changed = changed[gain > self.refresh_gain]
-        if changed.size and self._clock is not None:
-            keys = np.unique(np.concatenate([self.leading_into[state] for state in changed]))
-            limit = self.refresh_returns * self._clock.weight(self._episodes_seen, [])
-            self._w_flat[keys] = np.minimum(self._w_flat[keys], limit)
-
-
-def leading_into(world: TabularModel) -> list[np.ndarray]:
-    """For each state, the (state, action) keys whose moves can continue in it (other than staying put), read off
-    the model's continuation probabilities (a terminal state has none, but no greedy action changes there)."""
-    by_next = world.P_csr.tocsc()
-    into = np.split(by_next.indices, by_next.indptr[1:-1])
-    return [np.unique(keys[keys // world.n_actions != state]) for state, keys in enumerate(into)]
 
 
 def line(
@@ -90,14 +61,23 @@ def run(
     world: TabularModel,
     q: np.ndarray,
     horizon: float | str | None = "auto",
+    refresh_returns: int | None = None,
+    refresh_gain: float = 0.003,
 ) -> None:
     layout = open_grid(30)
     env = GridWorldVecEnv(256, seed=seed, exploring_starts=True, **layout)
     free = env.placeable_starts()
-    refresh = RefreshingControl.refresh_returns > 0
-    algorithm = RefreshingControl if refresh else MonteCarloControl
-    label = f"{rule}+refresh" if refresh else rule
-    model = algorithm("TabularPolicy", env, gamma=GAMMA, seed=seed, start_rule=rule, recency_horizon=horizon)
+    label = rule if refresh_returns is None else f"{rule}+refresh{refresh_returns}"
+    model = MonteCarloControl(
+        "TabularPolicy",
+        env,
+        gamma=GAMMA,
+        seed=seed,
+        start_rule=rule,
+        recency_horizon=horizon,
+        refresh_returns=refresh_returns,
+        refresh_gain=refresh_gain,
+    )
     began = time.perf_counter()
     if seconds is None:
         assert steps is not None
@@ -118,21 +98,19 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=None)
     parser.add_argument("--checks", type=int, default=4)
     parser.add_argument("--recency-horizon", default="auto", help='"auto", "None" or a number of episodes')
-    parser.add_argument("--refresh-returns", type=float, default=0.0, help="the probe's cap (0: off)")
-    parser.add_argument("--refresh-gain", type=float, default=0.003, help="the greedy change that triggers it")
+    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns to run: "None" or N')
+    parser.add_argument("--refresh-gain", type=float, default=0.003, help="refresh_gain")
     args = parser.parse_args()
-    if args.refresh_returns > 0 and "racing" in args.rules:
-        parser.error("--refresh-returns caps the Q table's weights only, not racing's statistics: use --rules uniform")
-    RefreshingControl.refresh_returns, RefreshingControl.refresh_gain = args.refresh_returns, args.refresh_gain
+    refreshes = [None if value == "None" else int(float(value)) for value in args.refresh_returns]
     world = tabular_model(GridWorldEnv(**open_grid(30)))
-    RefreshingControl.leading_into = leading_into(world)
     horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
     if horizon is None and args.recency_horizon != "None":
         horizon = float(args.recency_horizon)
     q = np.asarray(value_iteration(world, gamma=GAMMA).Q)
     for seed in args.seeds:
         for rule in args.rules:
-            run(rule, seed, args.steps, args.seconds, args.checks, world, q, horizon)
+            for refresh in refreshes:
+                run(rule, seed, args.steps, args.seconds, args.checks, world, q, horizon, refresh, args.refresh_gain)
 
 
 if __name__ == "__main__":

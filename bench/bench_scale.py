@@ -98,12 +98,15 @@ def where_the_gap_sits(env: envs.GridWorldEnv, q_star: np.ndarray, policy: np.nd
     )
 
 
-def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks: int) -> dict:
+def run(
+    n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks: int, refresh_returns: int | None = None
+) -> dict:
     env = envs.GridWorldEnv(**open_grid(n))
     t = time.perf_counter()
     solution = value_iteration(env, gamma=GAMMA)
     dp_seconds = time.perf_counter() - t
-    kwargs = {} if recency is None else {"recency": recency}
+    kwargs: dict = {} if recency is None else {"recency": recency}
+    kwargs["refresh_returns"] = refresh_returns
     vec = envs.GridWorldVecEnv(n_envs, seed=seed, exploring_starts=True, **open_grid(n))
     model = MonteCarloControl("TabularPolicy", vec, gamma=GAMMA, seed=seed, **kwargs)
     watch = ScaleWatch(env, solution.Q, max(n_envs, steps // checks))
@@ -114,6 +117,7 @@ def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks:
         "n": n,
         "free": int(np.count_nonzero(env.layout.kind == FREE)),
         "recency": model.recency_in_use,
+        "refresh": refresh_returns,
         "n_envs": n_envs,
         "rows": watch.rows,
         "optimum": optimum,
@@ -126,7 +130,7 @@ def run(n: int, steps: int, n_envs: int, recency: int | None, seed: int, checks:
 def report(result: dict) -> None:
     name = "4x3" if result["n"] == 0 else f"{result['n']}x{result['n']}"
     print(
-        f"\n{name}: {result['free']} free cells, recency {result['recency']}, "
+        f"\n{name}: {result['free']} free cells, recency {result['recency']}, refresh_returns {result['refresh']}, "
         f"{result['n_envs']} envs, "
         f"DP {result['dp_seconds']:.2f} s, optimal start value {result['optimum']:.4f}"
     )
@@ -147,7 +151,7 @@ def save_png(results: list[dict], path: Path) -> None:
     axes = fig.subplots(2, 2)
     for result in results:
         name = "4x3" if result["n"] == 0 else f"{result['n']}x{result['n']}"
-        label = f"{name}, recency {result['recency']}"
+        label = f"{name}, recency {result['recency']}" + ("" if result.get("refresh") is None else ", refresh")
         steps = [row[0] for row in result["rows"]]
         seconds = [row[1] for row in result["rows"]]
         shares = [row[2] for row in result["rows"]]
@@ -169,6 +173,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[0, 10, 30], help="grid sizes N (0: the 4x3 world)")
     parser.add_argument("--steps", type=float, nargs="+", default=[2e6, 2e7, 8e7], help="budget per size")
     parser.add_argument("--recency", type=int, nargs="+", default=[None], help="recency values to compare")
+    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns: "None" or N, each')
     parser.add_argument("--n-envs", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--checks", type=int, default=16)
@@ -180,9 +185,11 @@ def main() -> None:
         warnings.simplefilter("ignore")
         for n, steps in zip(args.sizes, budgets, strict=True):
             for recency in args.recency:
-                result = run(n, int(steps), args.n_envs, recency, args.seed, args.checks)
-                report(result)
-                results.append(result)
+                for refresh in args.refresh_returns:
+                    refresh_returns = None if refresh == "None" else int(float(refresh))
+                    result = run(n, int(steps), args.n_envs, recency, args.seed, args.checks, refresh_returns)
+                    report(result)
+                    results.append(result)
     if args.png is not None:
         save_png(results, args.png)
 

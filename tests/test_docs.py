@@ -43,8 +43,8 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
     ("README.md", 6): [("--seeds 3 --timesteps 300000", "--seeds 1 --timesteps 2000 --eval-every 1000 --workers 1")],
     ("README.md", 7): [("-n 100000", "-n 20000"), ("-n 1000", "-n 300")],
     ("docs/algorithms.md", 1): [("200_000", "20_000"), ("1_000_000", "100_000")],
-    ("docs/algorithms.md", 5): [("1_000_000", "200_000")],
-    ("docs/algorithms.md", 8): [("1_000_000", "200_000")],
+    ("docs/algorithms.md", 6): [("1_000_000", "200_000")],
+    ("docs/algorithms.md", 9): [("1_000_000", "200_000")],
     ("docs/cli.md", 2): [
         ("--timesteps 500000", "--timesteps 20000"),
         ("--timesteps 300000", "--timesteps 20000"),
@@ -78,8 +78,8 @@ SMALLER: dict[tuple[str, int], list[tuple[str, str]]] = {
 EXPECT: dict[tuple[str, int], list[str]] = {
     ("README.md", 7): ["Mean reward:"],
     ("docs/algorithms.md", 1): ["(12, 4)", "mean return"],
-    ("docs/algorithms.md", 5): ["(704,)"],
-    ("docs/algorithms.md", 8): ["(12, 4)", "(704,)"],
+    ("docs/algorithms.md", 6): ["(704,)"],
+    ("docs/algorithms.md", 9): ["(12, 4)", "(704,)"],
     ("docs/compare.md", 2): ["| mc |", "| dqn |", "learning_rate: lin_5e-4"],
     ("docs/other_envs.md", 3): [
         "value of this policy from the env's start: -6.0000 (optimal: -6.0000, dynamic programming)",

@@ -86,11 +86,15 @@ class QTableViews:
         """How much better another action must be to become the greedy one (0: the plain greedy policy)."""
         return 0.0
 
-    def _improve(self, states: np.ndarray) -> None:
-        """Make the policy greedy in `states` (see `greedy_update`: exact ties are broken at random, seeded)."""
+    def _improve(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Make the policy greedy in `states` (see `greedy_update`: exact ties are broken at random, seeded);
+        the states whose action changed and their old actions."""
         switch, new = greedy_update(self._q[states], self._greedy[states], self._switch_margin(), self._rng)
-        self._greedy[states[switch]] = new
+        changed = states[switch]
+        old = self._greedy[changed]
+        self._greedy[changed] = new
         self._last_update_changes = int(switch.sum())
+        return changed, old
 
     _RANDOM_BLOCK = 256
 

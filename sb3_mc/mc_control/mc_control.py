@@ -12,7 +12,13 @@ from stable_baselines3.common.type_aliases import GymEnv
 from envs.checks import check_flag
 from sb3_mc.common.averaging import accumulate
 from sb3_mc.common.episode_log import EpisodeBatch
-from sb3_mc.common.hyperparameters import HyperparameterError, check_alpha, check_epsilon, check_non_negative
+from sb3_mc.common.hyperparameters import (
+    HyperparameterError,
+    check_alpha,
+    check_epsilon,
+    check_integer,
+    check_non_negative,
+)
 from sb3_mc.common.q_tables import QTableViews
 from sb3_mc.common.returns import discounted_returns, first_visit_mask, sorted_unique
 from sb3_mc.common.start_placement import StartPlacer, start_placer
@@ -21,6 +27,7 @@ from sb3_mc.common.time_limits import env_time_limit
 from sb3_mc.common.user_warnings import warn
 from sb3_mc.mc_control.greedy_loops import GreedyLoops
 from sb3_mc.mc_control.racing_starts import RacingStarts
+from sb3_mc.mc_control.stale_returns import StaleReturns
 from sb3_mc.mc_control.tabular_policy import TabularPolicy
 
 #: How exploring starts choose where an episode starts (see `start_rule`).
@@ -52,6 +59,10 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         sample averages) or "auto", 2 log10(state-action pairs) within 3..10 (see `sb3_mc.common.averaging`)
     :param recency_horizon: episodes at which the recency clock levels off: "auto" (600 per state-action pair /
         recency), a number, or None (never)
+    :param refresh_returns: with alpha=None, when a state's greedy action changes to one worth more than
+        refresh_gain more, the pairs seen to lead into it keep at most this many fresh returns' weight
+        (`stale_returns`); None: never (the textbook's averages)
+    :param refresh_gain: the rise in a state's greedy value, in return units, that makes refresh_returns apply
     :param epsilon: probability of a uniformly random action at every step, in [0, 1], or an SB3 schedule
         (callable of progress_remaining); 0 acts greedily
     :param switch_margin: a state's greedy action changes only when another one's value exceeds it by more than
@@ -89,6 +100,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         alpha: float | None = None,
         recency: int | str = "auto",
         recency_horizon: float | str | None = "auto",
+        refresh_returns: int | None = None,
+        refresh_gain: float = 0.003,
         epsilon: float | Callable[[float], float] = 0.0,
         switch_margin: float = 0.0,
         learn_from_truncated: bool = True,
@@ -110,6 +123,9 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.exploring_starts = exploring_starts
         self.start_rule = start_rule
         self.cut_loops = cut_loops
+        self.refresh_returns = refresh_returns
+        self.refresh_gain = refresh_gain
+        self._refresh: StaleReturns | None = None
         self._loops: GreedyLoops | None = None
         self._loops_ended = 0
         self._racing: RacingStarts | None = None
@@ -143,6 +159,13 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         self.switch_margin = check_non_negative("switch_margin", self.switch_margin)
         self.exploring_starts = check_flag(self.exploring_starts, "exploring_starts")
         self.cut_loops = check_flag(getattr(self, "cut_loops", True), "cut_loops")  # absent from older saves
+        self.refresh_returns = check_integer("refresh_returns", getattr(self, "refresh_returns", None), none_ok=True)
+        self.refresh_gain = check_non_negative("refresh_gain", getattr(self, "refresh_gain", 0.003))
+        if self.refresh_returns is not None and self.alpha is not None:
+            raise HyperparameterError(
+                f"refresh_returns caps the weights of sample averages, and alpha={self.alpha} averages with a "
+                "constant step size instead: set refresh_returns=None or alpha=None"
+            )
         if self.start_rule not in START_RULES:
             allowed = " or ".join(map(repr, START_RULES))
             raise HyperparameterError(f"start_rule must be {allowed}, got {self.start_rule!r}")
@@ -204,6 +227,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
             horizon = min(limits) if limits else None
             self._loops = GreedyLoops.for_env(self.env, self.n_states, horizon, self.gamma)
         self._ends_known_episodes = self._loops is not None
+        self._refresh = self._stale_returns()
         if self.start_rule != "racing":
             self._racing = None
             return
@@ -222,6 +246,16 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         racing = getattr(self, "_racing", None)
         if racing is None or not np.array_equal(racing.start_states, states) or racing.weights.size != self._q.size:
             self._racing = RacingStarts(self.n_states, self.n_actions, states)
+
+    def _stale_returns(self) -> StaleReturns | None:
+        """The refresh rule's record for this learn call: kept across calls with the same tables and settings."""
+        if self.refresh_returns is None:
+            return None
+        kept = getattr(self, "_refresh", None)
+        if kept is not None and kept.n_pairs == self._q.size:
+            kept.returns, kept.gain = float(self.refresh_returns), self.refresh_gain
+            return kept
+        return StaleReturns(self.n_states, self.n_actions, self.refresh_returns, self.refresh_gain)
 
     def _end_known_episodes(self, states: np.ndarray, new_obs: Any) -> tuple[np.ndarray | None, Any]:
         """End the greedy loops the step closed, with the returns of the loop repeated to the limit (`cut_loops`)."""
@@ -258,14 +292,25 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         assert self._clock is not None  # made by _setup_common
         t_ref = self._clock.t_ref
         weight = self._recency_weight([self._w_flat])
+        refresh = self._refresh
+        if refresh is not None:
+            refresh.observe(batch, keys)
         if self._racing is not None:  # the same weights; the clock may just have rescaled the older ones
             self._racing.record(keys[mask], returns[mask], weight, (self._clock.t_ref / t_ref) ** self._clock.recency)
         touched = accumulate(self._q_flat, self._w_flat, self._n_flat, keys[mask], returns[mask], self.alpha, weight)
-        self._improve(sorted_unique(touched // self.n_actions))
+        changed, old = self._improve(sorted_unique(touched // self.n_actions))
+        if refresh is not None and changed.size:  # the pairs before a risen state keep refresh_returns' weight
+            stale = refresh.stale(changed, old, self._greedy[changed], self._q)
+            limit = refresh.returns * weight
+            self._w_flat[stale] = np.minimum(self._w_flat[stale], limit)
+            if self._racing is not None:
+                self._racing.cap(stale, limit)
 
     def _record_train_stats(self) -> None:
         self.logger.record("train/states_visited", int(self.visited.sum()))
         self.logger.record("train/pairs_visited", int(np.count_nonzero(self._n)))
         self.logger.record("train/policy_changes", self._last_update_changes)
+        if self._refresh is not None:
+            self.logger.record("train/refreshed_pairs", self._refresh.caps)
         if callable(self.epsilon) or self.exploration_rate > 0:
             self.logger.record("train/exploration_rate", float(self.exploration_rate))

@@ -81,6 +81,19 @@ class RacingStarts:
         self.weighted_squares += weight * np.bincount(keys, weights=returns * returns, minlength=size)
         self._spread = None  # `choose` works the variances out again
 
+    def cap(self, keys: np.ndarray, limit: float) -> None:
+        """Scale the statistics of the pairs `keys` down to a total weight of at most `limit`, as the Q table's
+        weights are (the refresh rule): their means, variances and effective counts stay as they are, and the
+        returns that come next weigh more against them."""
+        weights = self.weights[keys]
+        over = weights > limit
+        keys, scale = keys[over], limit / weights[over]
+        self.weights[keys] = limit
+        self.weighted_sums[keys] *= scale
+        self.weighted_squares[keys] *= scale
+        self.squared_weights[keys] *= scale * scale
+        self._spread = None
+
     def _variances(self) -> tuple[np.ndarray, np.ndarray]:
         """Each pair's weighted return variance and effective number of returns, (sum w)**2 / sum w**2.
 
