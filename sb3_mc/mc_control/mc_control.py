@@ -61,7 +61,7 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
         recency), a number, or None (never)
     :param refresh_returns: with alpha=None, when a state's greedy action changes to one worth more than
         refresh_gain more, the pairs seen to lead into it keep at most this many fresh returns' weight
-        (`stale_returns`); None: never (the textbook's averages)
+        (`stale_returns`); None: never
     :param refresh_gain: the rise in a state's greedy value, in return units, that makes refresh_returns apply
     :param epsilon: probability of a uniformly random action at every step, in [0, 1], or an SB3 schedule
         (callable of progress_remaining); 0 acts greedily

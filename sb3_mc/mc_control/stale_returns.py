@@ -10,8 +10,8 @@ The refresh rule: when an update changes a state's greedy action to one whose va
 the old one's, every pair seen to lead into that state has its total weight capped at that of `returns` fresh
 returns (the weight of the batch just learnt, times `returns`), so its old returns keep at most that much say
 against the new ones. Which pairs lead where is learnt from the episodes, one step back (a step that stays in
-its state does not count): no model of the env is needed. `returns=None` turns it off: the plain
-(recency-weighted) averages of Sutton & Barto 5.3.
+its state does not count): no model of the env is needed. `MonteCarloControl(refresh_returns=None)`, the
+default, turns it off.
 """
 
 from __future__ import annotations
