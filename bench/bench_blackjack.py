@@ -21,6 +21,7 @@ import statistics
 import time
 import warnings
 
+from refresh_option import add_refresh_argument
 from stable_baselines3.common.env_util import make_vec_env
 
 from envs import BlackjackVecEnv
@@ -66,16 +67,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2, help="seeds on the real env (about 75 s each)")
     parser.add_argument("--vec-seeds", type=int, default=5, help="seeds on BlackjackVecEnv (about 2 s each)")
     parser.add_argument("--skip", nargs="*", default=[], choices=["real", "vec", "book"])
-    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns: "None" or N, each')
+    add_refresh_argument(parser)
     args = parser.parse_args()
-    refreshes = [None if value == "None" else int(float(value)) for value in args.refresh_returns]
     warnings.simplefilter("ignore", UserWarning)
     optimum = bm.policy_start_value(bm.FIGURE_5_2_POLICY, bm.Rules(sab=True))
     print(
         f"optimum on Blackjack-v1 (sab=True): {optimum:.4f} a hand "
         f"(sab=False: {bm.policy_start_value(bm.FIGURE_5_2_POLICY):.4f}); {STEPS:,} steps per run"
     )
-    for refresh in refreshes:
+    for refresh in args.refresh_returns:
         parts(args, refresh)
 
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from refresh_option import add_refresh_argument
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_mc import ExploringStarts, MonteCarloControl, dp
@@ -144,11 +145,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--only", nargs="*", default=None, help="names (prefixes) of the cases to run")
-    parser.add_argument(
-        "--refresh-returns", nargs="*", default=[], help='refresh_returns to run each case with: "None" or N'
-    )
+    add_refresh_argument(parser, default=[])
     args = parser.parse_args()
-    refreshes = [{"refresh_returns": None if value == "None" else int(float(value))} for value in args.refresh_returns]
+    refreshes = [{"refresh_returns": value} for value in args.refresh_returns]
     import gym_classics2
 
     if "19Walk-v0" not in gym.registry:

@@ -30,6 +30,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from refresh_option import add_refresh_argument  # noqa: E402
 from textbook_mc_es import textbook_mc_es  # noqa: E402
 
 import envs  # noqa: E402
@@ -241,9 +242,7 @@ def main() -> None:
     parser.add_argument("--start-rule", default="uniform", choices=["uniform", "racing"], help="for the for-good runs")
     parser.add_argument("--seeds", type=int, default=None, help="seeds of the for-good runs (default 10, --quick 3)")
     parser.add_argument("--first-seed", type=int, default=0, help="the first seed of the for-good runs")
-    parser.add_argument(
-        "--refresh-returns", nargs="+", default=["None"], help='refresh_returns of the for-good runs: "None" or N, each'
-    )
+    add_refresh_argument(parser)  # for the for-good runs
     args = parser.parse_args()
     warnings.simplefilter("ignore", UserWarning)
     seeds = 3 if args.quick else 10
@@ -252,8 +251,7 @@ def main() -> None:
     if "for-good" not in args.skip:
         episodes = 20_000 if args.quick else 200_000
         for refresh in args.refresh_returns:
-            refresh_returns = None if refresh == "None" else int(float(refresh))
-            for_good_runs(args.seeds or seeds, 64, episodes, args.start_rule, args.first_seed, refresh_returns)
+            for_good_runs(args.seeds or seeds, 64, episodes, args.start_rule, args.first_seed, refresh)
     rate = None
     if "throughput" not in args.skip:
         rate = throughput(1024, 1_000_000 if args.quick else 4_000_000, 3)

@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_scale import GAMMA, open_grid  # noqa: E402
+from refresh_option import add_refresh_argument  # noqa: E402
 
 from envs import GridWorldEnv, GridWorldVecEnv  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
@@ -98,10 +99,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=None)
     parser.add_argument("--checks", type=int, default=4)
     parser.add_argument("--recency-horizon", default="auto", help='"auto", "None" or a number of episodes')
-    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns to run: "None" or N')
+    add_refresh_argument(parser)
     parser.add_argument("--refresh-gain", type=float, default=0.003, help="refresh_gain")
     args = parser.parse_args()
-    refreshes = [None if value == "None" else int(float(value)) for value in args.refresh_returns]
     world = tabular_model(GridWorldEnv(**open_grid(30)))
     horizon = {"auto": "auto", "None": None}.get(args.recency_horizon)
     if horizon is None and args.recency_horizon != "None":
@@ -109,7 +109,7 @@ def main() -> None:
     q = np.asarray(value_iteration(world, gamma=GAMMA).Q)
     for seed in args.seeds:
         for rule in args.rules:
-            for refresh in refreshes:
+            for refresh in args.refresh_returns:
                 run(rule, seed, args.steps, args.seconds, args.checks, world, q, horizon, refresh, args.refresh_gain)
 
 

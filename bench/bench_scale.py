@@ -24,6 +24,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from refresh_option import add_refresh_argument  # noqa: E402
+
 import envs  # noqa: E402
 from envs.layout import FREE  # noqa: E402
 from sb3_mc import MonteCarloControl  # noqa: E402
@@ -173,7 +175,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[0, 10, 30], help="grid sizes N (0: the 4x3 world)")
     parser.add_argument("--steps", type=float, nargs="+", default=[2e6, 2e7, 8e7], help="budget per size")
     parser.add_argument("--recency", type=int, nargs="+", default=[None], help="recency values to compare")
-    parser.add_argument("--refresh-returns", nargs="+", default=["None"], help='refresh_returns: "None" or N, each')
+    add_refresh_argument(parser)
     parser.add_argument("--n-envs", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--checks", type=int, default=16)
@@ -186,8 +188,7 @@ def main() -> None:
         for n, steps in zip(args.sizes, budgets, strict=True):
             for recency in args.recency:
                 for refresh in args.refresh_returns:
-                    refresh_returns = None if refresh == "None" else int(float(refresh))
-                    result = run(n, int(steps), args.n_envs, recency, args.seed, args.checks, refresh_returns)
+                    result = run(n, int(steps), args.n_envs, recency, args.seed, args.checks, refresh)
                     report(result)
                     results.append(result)
     if args.png is not None:
