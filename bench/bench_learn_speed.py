@@ -10,6 +10,8 @@ both halves run on the same machine at the same moment, so the noise of a shared
     python bench/bench_learn_speed.py --worlds 100x100 --warm-up 20000   # later in training
     python bench/bench_learn_speed.py --worlds 100x100 --n-envs 4096 --memory 3000   # and its peak memory
     python bench/bench_learn_speed.py --worlds 4x3 --one-env             # one Gymnasium env in a DummyVecEnv
+    # racing exploring starts past their warm-up of about 40M steps, against uniform ones:
+    python bench/bench_learn_speed.py --worlds 30x30 --n-envs 256 --algos mc mc-racing --warm-up 180000 --vec-steps 8000
 """
 
 from __future__ import annotations
@@ -29,8 +31,11 @@ from sb3_mc.common.exploring_starts import random_starts_while_learning
 GAMMA = 0.999
 WORLDS = {
     "4x3": {},
+    "30x30": {"rows": 30, "cols": 30, "terminals": {(0, 29): 1.0}, "start": (29, 0), "step_reward": -0.04},
     "100x100": {"rows": 100, "cols": 100, "terminals": {(0, 99): 1.0}, "start": (99, 0), "step_reward": -0.04},
 }
+
+ALGOS = ["mc", "mc-racing", "off-policy", "prediction", "off-policy-prediction"]
 
 
 def raw_rate(vec_env: GridWorldVecEnv, n_steps: int, rng: np.random.Generator) -> float:
@@ -45,8 +50,9 @@ def raw_rate(vec_env: GridWorldVecEnv, n_steps: int, rng: np.random.Generator) -
 
 def make_model(algo: str, vec_env: GridWorldVecEnv):
     """A model of `algo` with its defaults (gamma 0.999) on `vec_env`."""
-    if algo == "mc":
-        return MonteCarloControl("TabularPolicy", vec_env, gamma=GAMMA, seed=0)
+    if algo in ("mc", "mc-racing"):
+        rule = "racing" if algo == "mc-racing" else "uniform"
+        return MonteCarloControl("TabularPolicy", vec_env, gamma=GAMMA, seed=0, start_rule=rule)
     if algo == "off-policy":
         return OffPolicyMonteCarloControl("TabularPolicy", vec_env, gamma=GAMMA, seed=0)
     n_actions = int(vec_env.action_space.n)
@@ -108,8 +114,8 @@ def memory(world: str, n_envs: int, vec_steps: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
-    parser.add_argument("--algos", nargs="+", default=["mc"])
+    parser.add_argument("--worlds", nargs="+", default=["4x3", "100x100"], choices=list(WORLDS))
+    parser.add_argument("--algos", nargs="+", default=["mc"], choices=ALGOS)
     parser.add_argument("--n-envs", type=int, default=1024)
     parser.add_argument("--vec-steps", type=int, default=300, help="vectorized steps per half round")
     parser.add_argument("--rounds", type=int, default=5)

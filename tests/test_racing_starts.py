@@ -86,6 +86,57 @@ def test_every_start_pair_keeps_a_share_of_the_starts():
     assert abs(np.mean(actions == 0) - UNIFORM_SHARE / 4) < 0.01  # greedy pairs start only from the uniform share
 
 
+def two_races() -> tuple[RacingStarts, np.ndarray, np.ndarray]:
+    """Two start states of two actions each, action 0 greedy in both: the race of state 0 (0.1 behind, z 0.71)
+    is closer than that of state 1 (0.12 behind, z 0.85); every pair has 100 returns of variance 1."""
+    racing = RacingStarts(2, 2, np.array([0, 1]))
+    racing.record(np.arange(4).repeat(100), np.tile([-1.0, 1.0], 200))
+    q = np.array([[1.0, 0.9], [1.0, 0.88]])
+    return racing, q, np.zeros(2, dtype=np.int64)
+
+
+def test_racing_starts_go_to_the_closest_race_unless_its_episodes_in_flight_make_another_closer():
+    # 100 starts: state 0's race stays the closer for its first 158 starts; with 10,000 of its episodes running
+    # its z is 0.99, and state 1's race takes every racing start (its z reaches 0.99 after 120)
+    racing, q, greedy = two_races()
+    rng = np.random.default_rng(0)
+    states, actions = racing.choose(100, q, greedy, rng)
+    assert np.sum((states == 1) & (actions == 1)) < 25  # the uniform share's only: about 9
+    running = 10_000
+    racing.started(np.arange(running), np.zeros(running, dtype=np.int64), np.ones(running, dtype=np.int64), running)
+    states, actions = racing.choose(100, q, greedy, rng)
+    assert np.sum((states == 1) & (actions == 1)) > 55  # about 65 racing starts and 9 uniform ones
+
+
+def test_the_starts_until_the_next_update_are_handed_out_in_order_from_one_block():
+    # a block (here 128: four times the 32 asked) is allotted anew when it runs out, or after an update once half
+    # of it is used
+    def taken(versions: list[int], count: int = 32) -> list[list[int]]:
+        racing, q, greedy = two_races()
+        rng = np.random.default_rng(1)
+        chunks = []
+        for version in versions:
+            states, actions = racing.choose(count, q, greedy, rng, version)
+            chunks.append((states * 2 + actions).tolist())
+        return chunks
+
+    one_block = taken([1, 1, 1, 1])
+    assert taken([1, 2]) == one_block[:2]  # an update after a quarter of the block: it goes on
+    after_half = taken([1, 1, 2, 2])
+    assert after_half[:2] == one_block[:2] and after_half[2] != one_block[2]  # a new block, from new draws
+
+
+def test_a_racing_record_saved_before_the_blocks_loads_and_chooses():
+    # saved before the starts came in blocks: its own count of the episodes in flight, and no block
+    racing, q, greedy = two_races()
+    state = {k: v for k, v in racing.__dict__.items() if not k.startswith("_block")}
+    state["in_flight"] = np.zeros(4)
+    loaded = RacingStarts.__new__(RacingStarts)
+    loaded.__setstate__(state)
+    states, actions = loaded.choose(8, q, greedy, np.random.default_rng(0), version=3)
+    assert states.size == 8 and loaded._block_used == 8 and "in_flight" not in loaded.__dict__
+
+
 def grid_worlds(n: int, wrapped: bool) -> list:
     """Makers of 4x3 worlds with exploring starts: the grid world's own, or FrozenLake-style through the wrapper."""
     if wrapped:
@@ -108,18 +159,18 @@ def test_sb3_vec_envs_of_wrapped_envs_and_of_grid_worlds_are_placed_copy_by_copy
     assert start_placer(VecCheckNan(worlds)) is None  # a VecEnvWrapper that might change observations
 
 
-def test_racing_on_an_sb3_vec_env_gives_the_close_race_of_cell_11_more_episodes():
-    # 100,000 steps of 4 copies are about 2,800 episodes past the warm-up; they give the close race of cell 11
-    # (LEFT against DOWN) 1.8 times the episodes that uniform starts give it
+def test_racing_on_an_sb3_vec_env_gives_the_close_races_more_episodes():
+    # 100,000 steps of 4 copies are about 3,000 episodes past the warm-up; they give the two close races (UP against
+    # LEFT in cell 6, LEFT against DOWN in cell 11) about 4 times the episodes that uniform starts give them
     counts = {}
     for rule in ("uniform", "racing"):
         env = VecMonitor(DummyVecEnv(grid_worlds(4, wrapped=False)))
         env.seed(0)
         m = MonteCarloControl("TabularPolicy", env, gamma=GAMMA, seed=0, start_rule=rule)
         m.learn(100_000)
-        counts[rule] = m.visit_counts
+        counts[rule] = m.visit_counts[6, LEFT] + m.visit_counts[11, DOWN]
         assert (type(m._placer).__name__ == "_WrapperPlacer") == (rule == "racing")
-    assert counts["racing"][11, DOWN] > 1.5 * counts["uniform"][11, DOWN]
+    assert counts["racing"] > 3 * counts["uniform"]
 
 
 def test_place_start_puts_a_just_reset_env_in_a_start_and_refuses_any_other():

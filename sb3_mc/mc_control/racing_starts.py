@@ -5,11 +5,12 @@ whose value is far below their state's greedy action are settled after a few ret
 it need many (the number of returns to tell two actions apart grows as (sd / gap)**2). The racing rule
 starts each new episode at the non-greedy pair that is the fewest standard errors below its state's greedy
 action: z = (Q(s, greedy) - Q(s, a)) / sqrt(var(s, a) / n(s, a) + var(s, greedy) / n(s, greedy)), where n
-counts the returns already in and the episodes started there and still running, so that the copies
-starting in one step spread over the closest races. A share of the starts (`UNIFORM_SHARE`) stays uniform,
-so every pair keeps being tried, and the first `WARM_UP_PER_PAIR` episodes per start pair are all uniform:
-early on the greedy policy after the start is still poor and every estimate is far off, and racing then
-would spend the episodes on races that do not matter yet. The variances are those of the plain first-visit
+counts the returns already in, the episodes started there and still running, and the starts allotted
+before it in the same block (a block after each update), so that the starts until the next update spread
+over the closest races. A share of the starts (`UNIFORM_SHARE`) stays uniform, so every pair keeps being
+tried, and the first `WARM_UP_PER_PAIR` episodes per start pair are all uniform: early on the greedy policy
+after the start is still poor and every estimate is far off, and racing then would spend the episodes on
+races that do not matter yet. The variances are those of the plain first-visit
 returns of each pair, weighted as the Q table weighs them (`recency`), and n is the effective number of those
 returns, (sum of weights)**2 / sum of squared weights.
 """
@@ -27,7 +28,7 @@ __all__ = ["RacingStarts", "UNIFORM_SHARE", "WARM_UP_PER_PAIR"]
 UNIFORM_SHARE = 0.35
 #: Episodes per start pair (start states x actions) before racing begins; until then every start is uniform.
 WARM_UP_PER_PAIR = 150
-#: The closest races after each update that the starts until the next one are chosen among.
+#: The closest races a block of starts is allotted among, and the least number of starts in a block.
 CANDIDATES = 64
 
 
@@ -48,13 +49,20 @@ class RacingStarts:
         self.squared_weights = np.zeros(size)
         self.weighted_sums = np.zeros(size)
         self.weighted_squares = np.zeros(size)
-        self.in_flight = np.zeros(size)
         self.running = np.zeros(0, dtype=np.int64)  # the start pair of each copy's running episode (-1: none)
         self._spread: tuple[np.ndarray, np.ndarray] | None = None
         self._races: tuple | None = None  # (update, the race candidates and what their z is made of)
+        self._block: np.ndarray | None = None  # the starts allotted after update _block_version, _block_used taken
+        self._block_version, self._block_used = -1, 0
         self._states = np.repeat(self.start_states, n_actions)
         self._actions = np.tile(np.arange(n_actions), self.start_states.size)
         self._pairs = self._states * n_actions + self._actions
+
+    def __setstate__(self, state: dict) -> None:
+        """A record saved before the starts came in blocks: no block yet, and its own count of episodes in flight
+        dropped (they are counted from `running` now)."""
+        state.pop("in_flight", None)
+        self.__dict__.update({"_block": None, "_block_version": -1, "_block_used": 0, **state})
 
     @property
     def warm_up(self) -> int:
@@ -114,39 +122,56 @@ class RacingStarts:
         return spread
 
     def started(self, copies: np.ndarray, states: np.ndarray, actions: np.ndarray, n_envs: int) -> None:
-        """The episodes of `copies` begin with these pairs: the pairs their previous episodes began with are done."""
+        """The episodes of `copies` begin with these pairs (the episodes they ran before are done)."""
         if self.running.size != n_envs:
             self.running = np.full(n_envs, -1, dtype=np.int64)
-        previous = self.running[copies]
-        previous = previous[previous >= 0]
-        if previous.size:
-            np.subtract.at(self.in_flight, previous, 1.0)
-            self.in_flight[previous] = np.maximum(self.in_flight[previous], 0.0)  # only these went down
-        pairs = states * self.n_actions + actions
-        np.add.at(self.in_flight, pairs, 1.0)
-        self.running[copies] = pairs
+        self.running[copies] = states * self.n_actions + actions
+
+    def _running_counts(self) -> np.ndarray:
+        """The episodes running now, counted at the pair each began with."""
+        running = self.running[self.running >= 0]
+        return np.bincount(running, minlength=self.weights.size).astype(float)
 
     def choose(
         self, count: int, q: np.ndarray, greedy: np.ndarray, rng: np.random.Generator, version: int = -1
     ) -> tuple[np.ndarray, np.ndarray]:
         """Start states and first actions of `count` new episodes, from Q (states x actions) and the greedy actions.
 
-        `version` names the update Q and the statistics are at: while it stays the same, only the races that
-        were the closest after it (`CANDIDATES`, at least 4 per start) are looked at again, with the starts in
-        flight as they are now (-1: look at every pair).
+        `version` names the update Q and the statistics are at. The starts are allotted in blocks (at least
+        `CANDIDATES`, and one start per copy), each counted in flight before the next is chosen, and handed out
+        in order. A block is allotted anew when it runs out, or after an update once half of it is used: the
+        starts follow the statistics within half a block (-1: allot `count` starts now).
         """
-        races = self._candidates(q, greedy, version, 4 * count)
-        picked = rng.integers(0, self._pairs.size, count)  # the uniform share keeps these
-        racing = np.flatnonzero(rng.random(count) >= UNIFORM_SHARE)
-        if races is not None and racing.size:
-            index, gap, var, rest_var, pairs, greedy_pairs, returns_in, greedy_returns_in = races
-            n = np.maximum(returns_in + self.in_flight[pairs], 1.0)
-            rest = rest_var / np.maximum(greedy_returns_in + self.in_flight[greedy_pairs], 1.0)
-            z = gap / np.sqrt(var / n + rest)
-            picked[racing] = index[self._allot(racing.size, z, gap, var, n, rest)]
+        block, used = self._block, self._block_used
+        size = 0 if block is None else block.size
+        if version < 0 or used + count > size or (self._block_version != version and 2 * used >= size):
+            size = count if version < 0 else max(4 * count, CANDIDATES, self.running.size)
+            block = self._block = self._allot_block(size, q, greedy, rng, version, 4 * count)
+            self._block_version, used = version, 0
+        assert block is not None  # allotted just now if there was none
+        picked = block[used : used + count]
+        self._block_used = used + count
         return self._states[picked], self._actions[picked]
 
-    def _candidates(self, q: np.ndarray, greedy: np.ndarray, version: int, least: int) -> tuple | None:
+    def _allot_block(
+        self, size: int, q: np.ndarray, greedy: np.ndarray, rng: np.random.Generator, version: int, least: int
+    ) -> np.ndarray:
+        """`size` start pairs (positions in the start pairs): a uniform share, the others by the racing rule."""
+        picked = rng.integers(0, self._pairs.size, size)  # the uniform share keeps these
+        racing = np.flatnonzero(rng.random(size) >= UNIFORM_SHARE)
+        in_flight = self._running_counts()
+        races = self._candidates(q, greedy, version, least, in_flight)
+        if races is not None and racing.size:
+            index, gap, var, rest_var, pairs, greedy_pairs, returns_in, greedy_returns_in = races
+            n = np.maximum(returns_in + in_flight[pairs], 1.0)
+            rest = rest_var / np.maximum(greedy_returns_in + in_flight[greedy_pairs], 1.0)
+            z = gap / np.sqrt(var / n + rest)
+            picked[racing] = index[self._allot(racing.size, z, gap, var, n, rest)]
+        return picked
+
+    def _candidates(
+        self, q: np.ndarray, greedy: np.ndarray, version: int, least: int, in_flight: np.ndarray
+    ) -> tuple | None:
         """The closest races after update `version` (None: there is none), with the parts of their z that change
         only at updates."""
         cached = getattr(self, "_races", None)
@@ -159,8 +184,8 @@ class RacingStarts:
         gap = flat_q[greedy_pairs] - flat_q[pairs]
         rest_var = variances[greedy_pairs]
         var = variances[pairs]
-        n = np.maximum(returns_in[pairs] + self.in_flight[pairs], 1.0)
-        rest = rest_var / np.maximum(returns_in[greedy_pairs] + self.in_flight[greedy_pairs], 1.0)
+        n = np.maximum(returns_in[pairs] + in_flight[pairs], 1.0)
+        rest = rest_var / np.maximum(returns_in[greedy_pairs] + in_flight[greedy_pairs], 1.0)
         z = gap / np.sqrt(var / n + rest)
         index = np.flatnonzero(pairs != greedy_pairs)  # the greedy pair itself is no race
         size = max(CANDIDATES, least)
