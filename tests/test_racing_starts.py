@@ -127,9 +127,10 @@ def test_the_starts_until_the_next_update_are_handed_out_in_order_from_one_block
 
 
 def test_a_racing_record_saved_before_the_blocks_loads_and_chooses():
-    # saved before the starts came in blocks: its own count of the episodes in flight, and no block
+    # saved before the starts came in blocks: its own count of the episodes in flight, no block, and (older
+    # still) no cached variances or races
     racing, q, greedy = two_races()
-    state = {k: v for k, v in racing.__dict__.items() if not k.startswith("_block")}
+    state = {k: v for k, v in racing.__dict__.items() if not k.startswith(("_block", "_spread", "_races"))}
     state["in_flight"] = np.zeros(4)
     loaded = RacingStarts.__new__(RacingStarts)
     loaded.__setstate__(state)

@@ -10,9 +10,9 @@ before it in the same block (a block after each update), so that the starts unti
 over the closest races. A share of the starts (`UNIFORM_SHARE`) stays uniform, so every pair keeps being
 tried, and the first `WARM_UP_PER_PAIR` episodes per start pair are all uniform: early on the greedy policy
 after the start is still poor and every estimate is far off, and racing then would spend the episodes on
-races that do not matter yet. The variances are those of the plain first-visit
-returns of each pair, weighted as the Q table weighs them (`recency`), and n is the effective number of those
-returns, (sum of weights)**2 / sum of squared weights.
+races that do not matter yet. The variances are those of the plain first-visit returns of each pair, weighted
+as the Q table weighs them (`recency`), and n is the effective number of those returns, (sum of weights)**2 /
+sum of squared weights.
 """
 
 from __future__ import annotations
@@ -59,10 +59,11 @@ class RacingStarts:
         self._pairs = self._states * n_actions + self._actions
 
     def __setstate__(self, state: dict) -> None:
-        """A record saved before the starts came in blocks: no block yet, and its own count of episodes in flight
-        dropped (they are counted from `running` now)."""
+        """A record saved by an earlier version: what it lacks starts empty (worked out again when needed), and
+        its own count of episodes in flight is dropped (they are counted from `running` now)."""
         state.pop("in_flight", None)
-        self.__dict__.update({"_block": None, "_block_version": -1, "_block_used": 0, **state})
+        empty = {"_spread": None, "_races": None, "_block": None, "_block_version": -1, "_block_used": 0}
+        self.__dict__.update({**empty, **state})
 
     @property
     def warm_up(self) -> int:
@@ -108,7 +109,7 @@ class RacingStarts:
         Worked out once after each `record` (they change only there); pairs with fewer than 2 returns get the
         largest variance seen.
         """
-        spread = getattr(self, "_spread", None)
+        spread = self._spread
         if spread is None:
             w = self.weights
             seen = self.counts >= 2
@@ -174,7 +175,7 @@ class RacingStarts:
     ) -> tuple | None:
         """The closest races after update `version` (None: there is none), with the parts of their z that change
         only at updates."""
-        cached = getattr(self, "_races", None)
+        cached = self._races
         if cached is not None and cached[0] == version >= 0 and cached[1] >= least:
             return cached[2]
         variances, returns_in = self._variances()
