@@ -5,7 +5,9 @@ MonteCarloControl defaults otherwise). Learns in `--checks` equal chunks of `--s
 after each, the seconds so far and how many free cells have a greedy action within 1e-2, 5e-3 and 1e-3 of the
 optimal one (value iteration's Q), and of the cells more than 1e-2 off, how many are so by the exact values of
 the greedy policy itself (the others are right for the policy as it is: the cells after them are what is off).
-With `--seconds S` it learns in chunks of 2M steps until S seconds instead.
+With `--seconds S` it learns in chunks of 2M steps until S seconds instead. The chunks are part of the run:
+each `learn` call learns from the episodes finished when it returns, so other `--checks` put the updates
+elsewhere and give other figures (at 128M steps a seed's cell counts move by a few).
 
 `--refresh-returns None 1000` runs each rule and seed with each of MonteCarloControl's `refresh_returns`
 (None: off; N: the pairs leading into a state whose greedy action has just risen by more than `--refresh-gain`
