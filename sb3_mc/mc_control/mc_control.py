@@ -248,7 +248,8 @@ class MonteCarloControl(QTableViews, TabularMonteCarlo):
             self._racing = RacingStarts(self.n_states, self.n_actions, states)
 
     def _stale_returns(self) -> StaleReturns | None:
-        """The refresh rule's record for this learn call: kept across calls with the same tables and settings."""
+        """The refresh rule's record for this learn call: kept across calls on tables of the same size, with the
+        settings as they are now."""
         if self.refresh_returns is None:
             return None
         kept = getattr(self, "_refresh", None)
